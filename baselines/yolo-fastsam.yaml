@@ -1,4 +1,5 @@
-# The paper's YOLO+FastSAM baseline, protocol of havishamy/yolo_3D val.py (spec §6.14).
+# The paper's YOLO+FastSAM baseline, protocol of havishamy/yolo_3D val.py
+# (docs/authors_code.md §6.14).
 name: yolo-fastsam
 adapter: yolo-fastsam
 framework: ultralytics 8.4

@@ -1,6 +1,6 @@
 """Conversion benchmark: 3,485 LabelMe files (640x480, 1-3 instances) -> COCO and -> YOLO-seg.
 
-Generates the input in a temporary folder (not timed), then times ``labglass_is.convert``
+Generates the input in a temporary folder (not timed), then times ``labglass_is.conversion.convert``
 end to end (read, map, sanitize, write) for both targets, against two baselines measured in the
 same run: the I/O floor (just ``json.load`` of every file) and the way labelme's own
 ``labelme2coco`` example works (PIL rasterisation of every shape, then pycocotools encoding for
@@ -132,7 +132,8 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, help="generate here and keep it (default: temp dir)")
     args = ap.parse_args()
 
-    from labglass_is.convert import convert
+    from labglass_is.conversion import convert
+    from labglass_is.io.options import YoloSegWriteOptions
 
     tmp = Path(tempfile.mkdtemp(prefix="lg_bench_")) if args.keep is None else args.keep
     src = tmp / "labelme"
@@ -152,7 +153,9 @@ def main() -> None:
     t_coco = rep.seconds
     rep_y = convert(src, tmp / "yolo", "labelme", "yolo_seg")
     t_yolo = rep_y.seconds
-    rep_l = convert(src, tmp / "yolo_link", "labelme", "yolo_seg", link_images=True)
+    rep_l = convert(
+        src, tmp / "yolo_link", "labelme", "yolo_seg", write_options=YoloSegWriteOptions(link=True)
+    )
     t_link = rep_l.seconds
 
     print(

@@ -2,8 +2,8 @@
 
 Baselines measured in the same run: a per-track Python loop solving the same 3x3 normal
 equations with ``np.linalg.solve`` (the straightforward implementation), and the authors'
-``scipy.optimize.minimize(L-BFGS-B)`` of Σ‖(p−C)×d‖² from the mean origin (spec §5), both on a
-subset and scaled per track. Usage: ``python benchmarks/bench_geometry.py [--tracks N]``.
+``scipy.optimize.minimize(L-BFGS-B)`` of Σ‖(p−C)×d‖² from the mean origin (docs/authors_code.md §5),
+both on a subset and scaled per track. Usage: ``python benchmarks/bench_geometry.py [--tracks N]``.
 """
 
 from __future__ import annotations

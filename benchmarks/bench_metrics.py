@@ -209,7 +209,7 @@ def bench_eval(n_images: int, n_instances: int) -> dict:
         "evaluate_s": t_lib,
         "evaluate_cpu_s": cpu_lib,
         "table": proc.stdout.strip(),
-        "headline": rep.headline(),
+        "headline": rep.headline().to_dict(),
     }
 
 

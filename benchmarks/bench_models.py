@@ -2,7 +2,7 @@
 
 Batch 1, a real 640x480 RGB frame (a ClearGrasp D435 photo of transparent bottles, resized),
 letterboxed to 640x480 (already a multiple of 32). Two measurements per model, each with its
-own warm-up (DESIGN.md §4): model-only (forward on a prepared tensor) and end-to-end (JPEG
+own warm-up (docs/metrics.md, Speed): model-only (forward on a prepared tensor) and end-to-end (JPEG
 decode, letterbox, forward, NMS, masks pasted back at 640x480). Reports median and IQR, the
 ratios full/baseline and full-lite/full from the same run, and parameters / FLOPs. Models are
 timed round-robin after their warm-up so that load changes on a shared machine hit all alike.

@@ -82,7 +82,7 @@ def main() -> None:
         f"leaderboard verify       {verify:7.2f} s  ratio {verify / bare:.2f}x the bare loop "
         f"({'reproduced' if check.ok else 'FAILED'}: {check.n_compared} numbers)"
     )
-    print(f"record: BF {rec['headline']['bf']}, mAP {rec['headline']['map']}")
+    print(f"record: BF {rec['headline']['BF']}, mAP {rec['headline']['mAP50_95']}")
     print(f"load average: {open('/proc/loadavg').read().strip()}")
 
 

@@ -30,7 +30,21 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         module.register(sub)
+    _describe(parser)
     return parser
+
+
+def _describe(parser: argparse.ArgumentParser) -> None:
+    """Give every (sub)command without a description its one-line help as one, so that
+    ``labglass X --help`` always says what X does."""
+    for action in parser._actions:
+        if not isinstance(action, argparse._SubParsersAction):
+            continue
+        helps = {a.dest: a.help for a in action._choices_actions}
+        for name, child in action.choices.items():
+            if child.description is None and helps.get(name):
+                child.description = f"{helps[name][0].upper()}{helps[name][1:]}."
+            _describe(child)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,7 +1,7 @@
 """The canonical in-memory dataset: every reader produces it, every writer consumes it.
 
-COCO is the pivot (DESIGN.md §2): category ids are the taxonomy's (1..N, never 0), image ids are
-stable across conversions, an instance is either polygonal (one or more parts, kept as one
+COCO is the pivot (docs/conventions.md): category ids are the taxonomy's (1..N, never 0), image
+ids are stable across conversions, an instance is either polygonal (one or more parts, kept as one
 instance) or an RLE (masks, holes, crowd regions), and areas come from the pycocotools
 rasterisation in :mod:`labglass_is.masks`.
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -121,7 +122,13 @@ class Instance:
 
 @dataclass
 class Image:
-    """One image and its instances. ``file_name`` is relative to the dataset's image root."""
+    """One image and its instances. ``file_name`` is relative to the dataset's image root.
+
+    ``source_image`` is where a reader found the image file and ``image_bytes`` the image itself
+    when the source embeds it (LabelMe ``imageData``): what a writer needs to copy or embed the
+    image. Both belong to this run, not to the annotation: no writer serialises them, they are
+    left out of equality and ``repr``, and every transform that copies an image keeps them.
+    """
 
     id: int
     file_name: str
@@ -130,6 +137,8 @@ class Image:
     instances: list[Instance] = field(default_factory=list)
     provenance: Provenance = field(default_factory=Provenance)
     attributes: dict[str, Any] = field(default_factory=dict)
+    source_image: Path | None = field(default=None, repr=False, compare=False)
+    image_bytes: bytes | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass

@@ -15,10 +15,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .atomic import write_json, write_text
 from .errors import LabglassError
+
+if TYPE_CHECKING:
+    from .dataset import Dataset
+    from .synth.benchmark import BenchmarkPaths
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,7 @@ class DemoConfig:
 
 
 @dataclass
-class _StageOutput:
+class StageOutput:
     """What a stage function returns: paths it wrote and the numbers worth printing."""
 
     outputs: dict[str, str] = field(default_factory=dict)
@@ -118,159 +122,174 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-class _Stages:
-    """Runs stages in order, announcing each and timing it."""
+@dataclass
+class DemoState:
+    """What the stages hand on to each other; each stage fills in the fields it produces."""
 
-    def __init__(self, total: int) -> None:
-        self.total = total
-        self.results: list[StageResult] = []
+    out: Path
+    synth: BenchmarkPaths | None = None
+    manifest: Path | None = None
+    coco: Path | None = None
+    images: Path | None = None
+    dataset: Dataset | None = None
+    findings: Path | None = None
+    splits: dict[str, Dataset] = field(default_factory=dict)
+    split_files: dict[str, Path] = field(default_factory=dict)
+    weights: Path | None = None
+    train_budget: str = ""
+    predictions: Path | None = None
 
-    def run(self, name: str, title: str, fn: Callable[[], _StageOutput]) -> StageResult:
-        k = len(self.results) + 1
-        _log(f"== [{k}/{self.total}] {title} ...")
-        t0 = time.perf_counter()
-        out = fn()
-        res = StageResult(name, time.perf_counter() - t0, out.outputs, out.numbers)
-        _log(f"== [{k}/{self.total}] {title} done in {res.seconds:.1f} s")
-        self.results.append(res)
-        return res
+    def need(self, name: str) -> Any:
+        """A field an earlier stage must have produced (a clear error if it did not)."""
+        value = getattr(self, name)
+        if value is None or value == {}:
+            raise LabglassError(f"demo: the stage that produces {name!r} has not run")
+        return value
 
 
-def run_demo(cfg: DemoConfig) -> DemoSummary:
-    """Run the whole pipeline into ``cfg.out``; returns what was written and the headlines."""
-    from .convert import convert
-    from .frames import FrameFilterConfig, extract_frames
-    from .io.coco import read_coco
-    from .splits import audit_leaks, split_dataset, write_split
-    from .stats import write_dataset_card
+def stage_render(cfg: DemoConfig, st: DemoState) -> StageOutput:
     from .synth.benchmark import render_benchmark
+
+    paths = render_benchmark(
+        st.out / "synth",
+        n_scenes=cfg.n_scenes,
+        frames_per_scene=cfg.frames_per_scene,
+        seed=cfg.seed,
+        fmt="labelme",
+        video=True,
+        progress=cfg.progress,
+    )
+    st.synth = paths
+    st.images = paths.images_dir
+    return StageOutput(
+        outputs={
+            "images": str(paths.images_dir),
+            "labelme": str(paths.annotations),
+            "scene files": str(paths.root / "scenes"),
+            "videos": str(paths.root / "videos"),
+            "contact sheet": str(paths.contact_sheet),
+        },
+        numbers={"scenes": cfg.n_scenes, "frames": paths.n_images, "instances": paths.n_instances},
+    )
+
+
+def stage_frames(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .frames import FrameFilterConfig, extract_frames
+
+    rep = extract_frames(
+        sorted(st.need("synth").videos),
+        st.out / "frames",
+        FrameFilterConfig(),
+        workers=1 if cfg.quick else 2,
+        progress=cfg.progress,
+    )
+    total = rep.kept + sum(rep.dropped.values())
+    st.manifest = Path(rep.manifest_path)
+    return StageOutput(
+        outputs={"manifest": rep.manifest_path},
+        numbers={
+            "video frames read": total,
+            "kept": rep.kept,
+            "kept fraction": rep.kept / max(total, 1),
+            "dropped": dict(rep.dropped),
+            "near-duplicate clusters": rep.clusters,
+        },
+    )
+
+
+def stage_convert(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .conversion import convert
+    from .io.options import YoloSegWriteOptions
+
+    coco = st.out / "dataset" / "annotations.json"
+    rep = convert(st.need("synth").annotations, coco, "labelme", "coco")
+    yolo = st.out / "dataset" / "yolo_seg"
+    yolo_opts = YoloSegWriteOptions(image_root=st.need("images"))
+    rep_y = convert(coco, yolo, "coco", "yolo-seg", write_options=yolo_opts)
+    st.coco = coco
+    return StageOutput(
+        outputs={"COCO": str(coco), "YOLO-seg": str(yolo)},
+        numbers={
+            "images": rep.images,
+            "instances": rep.instances,
+            "YOLO-seg lossy steps": dict(rep_y.lossy),
+        },
+    )
+
+
+def stage_validate(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .io.coco import read_coco
     from .validate import summarize, validate_dataset
 
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t_start = time.perf_counter()
-    stages = _Stages(total=10)
-    ctx: dict[str, Any] = {}
+    ds = read_coco(st.need("coco"))
+    findings = validate_dataset(ds, st.need("images"))
+    summ = summarize(findings)
+    path = write_json(st.out / "dataset" / "findings.json", [f.to_dict() for f in findings])
+    st.dataset = ds
+    st.findings = path
+    errors = sum(1 for f in findings if f.severity == "error")
+    if errors:
+        raise LabglassError(f"the rendered dataset has {errors} validation errors; see {path}")
+    return StageOutput(
+        outputs={"findings": str(path)},
+        numbers={
+            "errors": errors,
+            "warnings": len(findings) - errors,
+            "findings by code": summ.get("by_code", {}),
+        },
+    )
 
-    def render() -> _StageOutput:
-        paths = render_benchmark(
-            out / "synth",
-            n_scenes=cfg.n_scenes,
-            frames_per_scene=cfg.frames_per_scene,
-            seed=cfg.seed,
-            fmt="labelme",
-            video=True,
-            progress=cfg.progress,
-        )
-        ctx["synth"] = paths
-        return _StageOutput(
-            outputs={
-                "images": str(paths.images_dir),
-                "labelme": str(paths.annotations),
-                "scene files": str(paths.root / "scenes"),
-                "videos": str(paths.root / "videos"),
-                "contact sheet": str(paths.contact_sheet),
-            },
-            numbers={
-                "scenes": cfg.n_scenes,
-                "frames": paths.n_images,
-                "instances": paths.n_instances,
-            },
-        )
 
-    def frames() -> _StageOutput:
-        paths = ctx["synth"]
-        rep = extract_frames(
-            sorted(paths.videos),
-            out / "frames",
-            FrameFilterConfig(),
-            workers=1 if cfg.quick else 2,
-            progress=cfg.progress,
-        )
-        total = rep.kept + sum(rep.dropped.values())
-        ctx["manifest"] = Path(rep.manifest_path)
-        return _StageOutput(
-            outputs={"manifest": rep.manifest_path},
-            numbers={
-                "video frames read": total,
-                "kept": rep.kept,
-                "kept fraction": rep.kept / max(total, 1),
-                "dropped": dict(rep.dropped),
-                "near-duplicate clusters": rep.clusters,
-            },
-        )
+def stage_split(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .splits import split_and_audit
 
-    def conv() -> _StageOutput:
-        paths = ctx["synth"]
-        coco = out / "dataset" / "annotations.json"
-        rep = convert(paths.annotations, coco, "labelme", "coco", images_dir=paths.images_dir)
-        yolo = out / "dataset" / "yolo_seg"
-        rep_y = convert(coco, yolo, "coco", "yolo-seg", images_dir=paths.images_dir)
-        ctx["coco"] = coco
-        ctx["images"] = paths.images_dir
-        lossy = dict(rep_y.lossy)
-        return _StageOutput(
-            outputs={"COCO": str(coco), "YOLO-seg": str(yolo)},
-            numbers={
-                "images": rep.images,
-                "instances": rep.instances,
-                "YOLO-seg lossy steps": lossy,
-            },
-        )
+    run = split_and_audit(
+        st.need("dataset"),
+        st.out / "splits",
+        ratios=(0.6, 0.2, 0.2),
+        group_by="scene",
+        seed=cfg.seed,
+        images=st.need("images"),
+    )
+    st.splits = run.result.splits
+    st.split_files = run.paths
+    rep = run.result.report
+    return StageOutput(
+        outputs={k: str(v) for k, v in run.paths.items()},
+        numbers={
+            **{f"{k} images": len(v) for k, v in st.splits.items()},
+            "worst category deviation (pp)": rep.max_abs_deviation_pp,
+            "random split's worst deviation (pp)": rep.random_max_abs_deviation_pp,
+            "cross-split near-duplicates": len(run.leaks),
+        },
+    )
 
-    def validate() -> _StageOutput:
-        ds = read_coco(ctx["coco"])
-        findings = validate_dataset(ds, ctx["images"])
-        summ = summarize(findings)
-        path = write_json(out / "dataset" / "findings.json", [f.to_dict() for f in findings])
-        ctx["ds"] = ds
-        ctx["findings"] = path
-        errors = sum(1 for f in findings if f.severity == "error")
-        if errors:
-            raise LabglassError(
-                f"the rendered dataset has {errors} validation errors; see {path}",
-            )
-        return _StageOutput(
-            outputs={"findings": str(path)},
-            numbers={
-                "errors": errors,
-                "warnings": len(findings) - errors,
-                "findings by code": summ.get("by_code", {}),
-            },
-        )
 
-    def split() -> _StageOutput:
-        ds = ctx["ds"]
-        res = split_dataset(ds, ratios=(0.6, 0.2, 0.2), group_by="scene", seed=cfg.seed)
-        files = write_split(res, out / "splits")
-        splits = res.splits
-        leaks = audit_leaks(splits, ctx["images"])
-        ctx["splits"] = splits
-        ctx["split_files"] = files
-        return _StageOutput(
-            outputs={k: str(v) for k, v in files.items()},
-            numbers={
-                **{f"{k} images": len(v) for k, v in splits.items()},
-                "worst category deviation (pp)": res.report.max_abs_deviation_pp,
-                "random split's worst deviation (pp)": res.report.random_max_abs_deviation_pp,
-                "cross-split near-duplicates": len(leaks),
-            },
-        )
+def stage_card(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .stats import write_dataset_card
 
-    def card() -> _StageOutput:
-        path = write_dataset_card(ctx["splits"], out / "card", title="Synthetic LabGlass demo")
-        return _StageOutput(outputs={"card": str(path)})
+    path = write_dataset_card(st.need("splits"), st.out / "card", title="Synthetic LabGlass demo")
+    return StageOutput(outputs={"card": str(path)})
 
-    def train() -> _StageOutput:
-        from .models.train import TrainConfig
-        from .models.train import train as train_model
 
-        files = ctx["split_files"]
-        run_dir = train_model(
+def _train_budget(cfg: DemoConfig) -> str:
+    caps = [f"{cfg.train_steps} optimiser steps"] if cfg.train_steps else []
+    caps += [f"{cfg.train_minutes:g} min"] if cfg.train_minutes else []
+    cap = f" (at most {' and '.join(caps)})" if caps else ""
+    return f"{cfg.train_epochs} epochs{cap}"
+
+
+def stage_train(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .models.train import TrainConfig
+    from .models.train import train as train_model
+
+    files = st.need("split_files")
+    run_dir = Path(
+        train_model(
             TrainConfig(
                 data=str(files["train"]),
                 val=str(files["val"]),
-                images=str(ctx["images"]),
+                images=str(st.need("images")),
                 model=cfg.train_model,
                 size=cfg.train_size,
                 epochs=cfg.train_epochs,
@@ -282,125 +301,144 @@ def run_demo(cfg: DemoConfig) -> DemoSummary:
                 max_minutes=cfg.train_minutes,
                 max_steps=cfg.train_steps,
                 seed=cfg.seed,
-                out=str(out / "train"),
+                out=str(st.out / "train"),
                 progress=cfg.progress,
                 val_every=10**6 if cfg.quick else 4,
             )
         )
-        best, last = Path(run_dir) / "best.pt", Path(run_dir) / "last.pt"
-        ctx["weights"] = best if best.exists() else last
-        caps = [f"{cfg.train_steps} optimiser steps"] if cfg.train_steps else []
-        caps += [f"{cfg.train_minutes:g} min"] if cfg.train_minutes else []
-        cap = f" (at most {' and '.join(caps)})" if caps else ""
-        budget = f"{cfg.train_epochs} epochs{cap}"
-        ctx["train_budget"] = budget
-        run_summary = json.loads((Path(run_dir) / "summary.json").read_text(encoding="utf-8"))
-        return _StageOutput(
-            outputs={"run": str(run_dir), "weights": str(ctx["weights"])},
-            numbers={
-                "model": f"{cfg.train_model}-{cfg.train_size} at {cfg.train_imgsz} px",
-                "budget": budget,
-                "stopped by": run_summary.get("stop_reason"),
-                "epochs completed": run_summary.get("epochs_completed"),
-                "training seconds": run_summary.get("elapsed_s"),
-            },
-        )
+    )
+    best, last = run_dir / "best.pt", run_dir / "last.pt"
+    st.weights = best if best.exists() else last
+    st.train_budget = _train_budget(cfg)
+    run_summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+    return StageOutput(
+        outputs={"run": str(run_dir), "weights": str(st.weights)},
+        numbers={
+            "model": f"{cfg.train_model}-{cfg.train_size} at {cfg.train_imgsz} px",
+            "budget": st.train_budget,
+            "stopped by": run_summary.get("stop_reason"),
+            "epochs completed": run_summary.get("epochs_completed"),
+            "training seconds": run_summary.get("elapsed_s"),
+        },
+    )
 
-    def bench() -> _StageOutput:
-        from .bench.measured import run_demo_benchmark
 
-        name = f"edge-yolo-{cfg.train_model}-{cfg.train_size}-demo"
-        board = out / "leaderboard"
-        build = run_demo_benchmark(
-            Path(ctx["split_files"]["test"]),
-            Path(ctx["images"]),
-            ctx["weights"],
-            board,
-            name=name,
-            warmup=2 if cfg.quick else 10,
-            repeats=5 if cfg.quick else 50,
-            imgsz=cfg.train_imgsz,
-            notes=[f"demo run: trained for {ctx['train_budget']} on the demo's split"],
-            progress=cfg.progress,
-        )
-        record_path = board / "results" / f"{name}.json"
-        record = json.loads(record_path.read_text(encoding="utf-8"))
-        ctx["predictions"] = record_path.parent / record["predictions"]["path"]
-        h = record["headline"]
-        return _StageOutput(
-            outputs={
-                "record": str(record_path),
-                "leaderboard": str(build.readme),
-                "pareto plot": str(build.plot),
-            },
-            numbers={
-                "BF": h.get("bf"),
-                "slender BF": h.get("bf_slender"),
-                "mAP50": h.get("map50"),
-                "mAP50:95": h.get("map"),
-                "predictions": record["predictions"]["n"],
-                "ms end-to-end (median)": record["timing"]["end_to_end_ms"]["median"],
-            },
-        )
+def stage_bench(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .bench.measured import run_demo_benchmark
 
-    def geometry() -> _StageOutput:
-        from .geometry.table3 import Table3Config, run_table3
+    name = f"edge-yolo-{cfg.train_model}-{cfg.train_size}-demo"
+    board = st.out / "leaderboard"
+    build = run_demo_benchmark(
+        Path(st.need("split_files")["test"]),
+        Path(st.need("images")),
+        st.need("weights"),
+        board,
+        name=name,
+        warmup=2 if cfg.quick else 10,
+        repeats=5 if cfg.quick else 50,
+        imgsz=cfg.train_imgsz,
+        notes=[f"demo run: trained for {st.train_budget} on the demo's split"],
+        progress=cfg.progress,
+    )
+    record_path = board / "results" / f"{name}.json"
+    record = json.loads(record_path.read_text(encoding="utf-8"))
+    st.predictions = record_path.parent / record["predictions"]["path"]
+    h = record["headline"]
+    return StageOutput(
+        outputs={
+            "record": str(record_path),
+            "leaderboard": str(build.readme),
+            "pareto plot": str(build.plot),
+        },
+        numbers={
+            "BF": h.get("BF"),
+            "slender BF": h.get("slender_BF"),
+            "mAP50": h.get("mAP50"),
+            "mAP50:95": h.get("mAP50_95"),
+            "predictions": record["predictions"]["n"],
+            "ms end-to-end (median)": record["timing"]["end_to_end_ms"]["median"],
+        },
+    )
 
-        rep = run_table3(
-            Table3Config(quick=True, studies=not cfg.quick, out_dir=out / "geometry", seed=cfg.seed)
-        )
-        md = out / "geometry" / "table3.md"
-        return _StageOutput(
-            outputs={"table": str(md)},
-            numbers={
-                "objects": len(rep.objects),
-                "mean error mm": rep.overall.mean_mm,
-                "max error mm": rep.overall.max_mm,
-                **(
-                    {"recommendation": rep.recommendation["text"]}
-                    if rep.recommendation.get("text")
-                    else {}
-                ),
-            },
-        )
 
-    def qa() -> _StageOutput:
-        from .qa.recording import build_qa_recording
+def stage_geometry(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .studies.table3 import Table3Config, run_table3
 
-        test = ctx["splits"]["test"]
-        scenes = sorted((ctx["synth"].root / "scenes").glob("*.json"))
-        rep = build_qa_recording(
-            test,
-            ctx["images"],
-            out / "qa" / "qa.rrd",
-            predictions=ctx.get("predictions"),
-            scenes=scenes,
-            findings=ctx["findings"],
-            sort="worst-bf",
-            progress=cfg.progress,
-        )
-        return _StageOutput(
-            outputs={"recordings": ", ".join(str(p) for p in rep.paths)},
-            numbers={"frames": rep.n_frames},
-        )
+    out = st.out / "geometry"
+    rep = run_table3(Table3Config(quick=True, studies=not cfg.quick, out_dir=out, seed=cfg.seed))
+    numbers: dict[str, Any] = {
+        "objects": len(rep.objects),
+        "mean error mm": rep.overall.mean_mm,
+        "max error mm": rep.overall.max_mm,
+    }
+    if rep.recommendation.get("text"):
+        numbers["recommendation"] = rep.recommendation["text"]
+    return StageOutput(outputs={"table": str(out / "table3.md")}, numbers=numbers)
 
-    for name, title, fn in (
-        ("render", "render synthetic scenes", render),
-        ("frames", "extract frames from the trajectory videos", frames),
-        ("convert", "convert LabelMe -> COCO -> YOLO-seg", conv),
-        ("validate", "validate", validate),
-        ("split", "split by scene + leak audit", split),
-        ("dataset card", "dataset card", card),
-        ("train", "train the edge-aware model", train),
-        ("benchmark + leaderboard", "benchmark run + leaderboard", bench),
-        ("geometry Table III", "geometry Table III", geometry),
-        ("QA recording", "QA recording", qa),
-    ):
-        stages.run(name, title, fn)
 
+def stage_qa(cfg: DemoConfig, st: DemoState) -> StageOutput:
+    from .qa.recording import build_qa_recording
+
+    rep = build_qa_recording(
+        st.need("splits")["test"],
+        st.need("images"),
+        st.out / "qa" / "qa.rrd",
+        predictions=st.predictions,
+        scenes=sorted((st.need("synth").root / "scenes").glob("*.json")),
+        findings=st.need("findings"),
+        sort="worst-bf",
+        progress=cfg.progress,
+    )
+    return StageOutput(
+        outputs={"recordings": ", ".join(str(p) for p in rep.paths)},
+        numbers={"frames": rep.n_frames},
+    )
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step of the demo: its name in the summary, what the log says, and the function."""
+
+    name: str
+    title: str
+    run: Callable[[DemoConfig, DemoState], StageOutput]
+
+
+#: The demo, in the order the data flows.
+STAGES: tuple[Stage, ...] = (
+    Stage("render", "render synthetic scenes", stage_render),
+    Stage("frames", "extract frames from the trajectory videos", stage_frames),
+    Stage("convert", "convert LabelMe -> COCO -> YOLO-seg", stage_convert),
+    Stage("validate", "validate", stage_validate),
+    Stage("split", "split by scene + leak audit", stage_split),
+    Stage("dataset card", "dataset card", stage_card),
+    Stage("train", "train the edge-aware model", stage_train),
+    Stage("benchmark + leaderboard", "benchmark run + leaderboard", stage_bench),
+    Stage("geometry Table III", "geometry Table III", stage_geometry),
+    Stage("QA recording", "QA recording", stage_qa),
+)
+
+
+def run_stage(k: int, stage: Stage, cfg: DemoConfig, st: DemoState) -> StageResult:
+    """Run one stage, announcing it on stderr and timing it."""
+    _log(f"== [{k}/{len(STAGES)}] {stage.title} ...")
+    t0 = time.perf_counter()
+    out = stage.run(cfg, st)
+    res = StageResult(stage.name, time.perf_counter() - t0, out.outputs, out.numbers)
+    _log(f"== [{k}/{len(STAGES)}] {stage.title} done in {res.seconds:.1f} s")
+    return res
+
+
+def run_demo(cfg: DemoConfig) -> DemoSummary:
+    """Run the whole pipeline into ``cfg.out``; returns what was written and the headlines."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    state = DemoState(out=out)
+    results = [run_stage(k, stage, cfg, state) for k, stage in enumerate(STAGES, 1)]
     summary = DemoSummary(
         config={k: str(v) if isinstance(v, Path) else v for k, v in cfg.__dict__.items()},
-        stages=stages.results,
+        stages=results,
         seconds=time.perf_counter() - t_start,
     )
     write_json(out / "demo_summary.json", json.loads(json.dumps(summary.to_dict(), default=str)))

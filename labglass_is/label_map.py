@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -262,28 +262,10 @@ def apply_categories(
                 report.dropped_by_map[ds.taxonomy.by_id(cid).name] += 1
                 continue
             new.append(inst if dest_id == cid else _clone(inst, dest_id))
-        images.append(
-            Image(
-                id=img.id,
-                file_name=img.file_name,
-                width=img.width,
-                height=img.height,
-                instances=new,
-                provenance=img.provenance,
-                attributes=img.attributes,
-            )
-        )
-        _carry_private(img, images[-1])
+        # replace(), not a new Image: every other field (the located image file, embedded
+        # bytes, provenance, attributes) carries over as it is
+        images.append(replace(img, instances=new))
     return Dataset(images=images, taxonomy=target, info=dict(ds.info)), report
-
-
-def _carry_private(src: Image, dst: Image) -> None:
-    # embedded image bytes (LabelMe imageData) and the located image file travel on private
-    # attributes, so they never reach a serialised output
-    for key in ("_image_bytes", "_source_image"):
-        value = getattr(src, key, None)
-        if value is not None:
-            setattr(dst, key, value)
 
 
 def collapse_ignore_regions(img: Image) -> tuple[list[Instance], list[Instance]]:

@@ -172,6 +172,34 @@ def _outline_through_pixel_corners(pts: np.ndarray) -> np.ndarray:
     return centred + sign * 0.5 * normal
 
 
+def mask_pixel_bounds(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """``(x_first, y_first, x_last, y_last)``: the first and last foreground column and row,
+    inclusive pixel indices; None for an empty mask.
+
+    This is the one box-from-mask computation; :func:`mask_box_xyxy` (pixel edges) and the
+    crops of the LabelMe and CVAT mask shapes (inclusive indices) are both read off it.
+    """
+    # row/column projections are O(H + W) to scan, unlike np.nonzero's full index arrays
+    rows = np.flatnonzero(np.any(mask, axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(np.any(mask, axis=0))
+    return int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])
+
+
+def mask_box_xyxy(mask: np.ndarray) -> np.ndarray:
+    """xyxy box of a mask's pixels on pixel edges (x1, y1 exclusive), float; zeros when empty.
+
+    The convention of :class:`~labglass_is.predictions.InstancePredictions` boxes: ``x1 - x0``
+    is the width COCO's ``bbox`` states for the same pixels.
+    """
+    bounds = mask_pixel_bounds(mask)
+    if bounds is None:
+        return np.zeros(4)
+    x0, y0, x1, y1 = bounds
+    return np.array([x0, y0, x1 + 1, y1 + 1], dtype=np.float64)
+
+
 def bbox_of_polygons(polygons: Sequence[Polygon]) -> list[float]:
     pts = np.concatenate([np.asarray(p).reshape(-1, 2) for p in polygons], axis=0)
     x0, y0 = pts.min(axis=0)
@@ -194,7 +222,6 @@ def mask_outlines_exact(mask: np.ndarray) -> tuple[list[Polygon], list[Polygon]]
     inside the outer outlines and outside the hole outlines, every background centre the
     other way round. pycocotools' centre-sampling rasteriser (at its 1/5-px vertex grid) then
     gives back exactly the original pixels (tested on every instance of the COCO fixture).
-    Added by the conversion helper (A) for YOLO-seg and LabelMe polygon output.
     """
     m = (np.asarray(mask) > 0).astype(np.uint8)
     x0, y0, bw, bh = cv2.boundingRect(m)  # much faster than np.nonzero on a full frame

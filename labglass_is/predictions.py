@@ -63,7 +63,7 @@ class InstancePredictions:
     ) -> InstancePredictions:
         """Boxes from the mask extents (as the authors' server does)."""
         masks = np.asarray(masks, dtype=bool)
-        boxes = np.array([boxes_from_mask(m) for m in masks]).reshape(-1, 4)
+        boxes = np.array([mask_ops.mask_box_xyxy(m) for m in masks]).reshape(-1, 4)
         return cls(masks=masks, scores=scores, category_ids=category_ids, boxes=boxes)
 
     def select(self, keep: np.ndarray) -> InstancePredictions:
@@ -91,11 +91,6 @@ class InstancePredictions:
         return out
 
 
-def boxes_from_mask(mask: np.ndarray) -> np.ndarray:
-    """xyxy box of a mask's pixels (x1, y1 exclusive, i.e. pixel edges); zeros when empty."""
-    # row/column projections are O(H + W) to scan, unlike np.nonzero's full index arrays
-    rows = np.flatnonzero(np.any(mask, axis=1))
-    if len(rows) == 0:
-        return np.zeros(4)
-    cols = np.flatnonzero(np.any(mask, axis=0))
-    return np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], dtype=np.float64)
+#: xyxy box of one mask on pixel edges, zeros when empty: :func:`labglass_is.masks.mask_box_xyxy`
+#: under the name the adapters and geometry import it by.
+boxes_from_mask = mask_ops.mask_box_xyxy

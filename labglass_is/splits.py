@@ -543,7 +543,7 @@ def _make_report(
 def _image_hash(path: Path, split: str, file_name: str) -> int:
     import cv2
 
-    from .frames import analysis
+    from . import imagehash
 
     if not path.is_file():
         raise LabglassError(
@@ -556,7 +556,7 @@ def _image_hash(path: Path, split: str, file_name: str) -> int:
         raise LabglassError(
             "not a readable image", path=path, record=f"split {split}, file_name {file_name}"
         )
-    return analysis.phash(analysis.analysis_image(gray, 320))
+    return imagehash.phash(imagehash.analysis_image(gray))
 
 
 def audit_leaks(
@@ -622,7 +622,7 @@ def audit_leaks(
 
 
 def _hash_leaks(splits: dict[str, Dataset], root: Path, threshold: int) -> list[Leak]:
-    from .frames import analysis
+    from . import imagehash
 
     names = list(splits)
     hashes: dict[str, np.ndarray] = {}
@@ -638,7 +638,7 @@ def _hash_leaks(splits: dict[str, Dataset], root: Path, threshold: int) -> list[
             if len(ha) == 0 or len(hb) == 0:
                 continue
             for start in range(0, len(ha), 1024):
-                dist = analysis.hamming_matrix(ha[start : start + 1024], hb)
+                dist = imagehash.hamming_matrix(ha[start : start + 1024], hb)
                 for i, j in zip(*np.nonzero(dist <= threshold)):
                     ia = splits[names[a]].images[start + int(i)]
                     ib = splits[names[b]].images[int(j)]
@@ -740,3 +740,86 @@ def summarise_leaks(leaks: list[Leak]) -> str:
     for leak in leaks:
         kinds[leak.kind] = kinds.get(leak.kind, 0) + 1
     return f"{len(leaks)} leak(s): " + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items()))
+
+
+def read_split_source(path: str | Path) -> Dataset:
+    """What ``labglass split`` splits: a COCO file, or the output of ``labglass frames`` (its
+    folder or ``manifest.jsonl``), whose frames, not annotated yet, are split by group with
+    balanced image counts."""
+    from .frames import MANIFEST_NAME, dataset_from_manifest, read_manifest
+    from .io.coco import read_coco
+
+    p = Path(path)
+    if p.is_dir() and (p / MANIFEST_NAME).is_file():
+        p = p / MANIFEST_NAME
+    if p.suffix == ".jsonl":
+        return dataset_from_manifest(read_manifest(p))
+    return read_coco(p)
+
+
+def audit_images_root(
+    explicit: str | Path | None, default: str | Path, sample: str | None
+) -> tuple[Path | None, str]:
+    """The image root for the perceptual-hash audit, and a warning when there is none.
+
+    ``explicit`` (the user's ``--images``) must exist. Otherwise ``default`` is used when the
+    first image ``sample`` is found under it; when it is not, the pHash part of the audit is
+    skipped (None) and the returned text says why.
+    """
+    if explicit is not None:
+        root = Path(explicit)
+        if not root.is_dir():
+            raise LabglassError("image folder not found", path=root)
+        return root, ""
+    base = Path(default)
+    if sample is None or (base / sample).is_file():
+        return base, ""
+    return None, (
+        f"images not found under {base} (first: {sample}); perceptual-hash audit skipped, "
+        "pass --images"
+    )
+
+
+@dataclass
+class SplitRun:
+    """A written split and its leak audit: what ``labglass split`` and the demo produce."""
+
+    result: SplitResult
+    leaks: list[Leak]
+    paths: dict[str, Path]
+    warnings: list[str] = field(default_factory=list)
+    audited: bool = True
+
+
+def split_and_audit(
+    ds: Dataset,
+    out_dir: str | Path,
+    *,
+    ratios: Sequence[float] = (0.7, 0.1, 0.2),
+    group_by: str = "video",
+    seed: int = 0,
+    images: str | Path | None = None,
+    default_images: str | Path = ".",
+    threshold: int = 6,
+    audit: bool = True,
+) -> SplitRun:
+    """Split ``ds``, audit the splits for leaks, and write split files with the audit in the
+    report. ``images`` is the image root (else ``default_images`` when the images are there;
+    without images the audit checks file names and groups only, and says so in ``warnings``)."""
+    result = split_dataset(ds, ratios=ratios, group_by=group_by, seed=seed)
+    leaks: list[Leak] = []
+    warnings: list[str] = []
+    if audit:
+        sample = ds.images[0].file_name if ds.images else None
+        root, note = audit_images_root(images, default_images, sample)
+        leaks = audit_leaks(result.splits, root, threshold, group_by=group_by)
+        result.report.leaks = leaks
+        result.report.audit = {
+            "threshold_bits": threshold,
+            "images_root": None if root is None else str(root),
+            "summary": summarise_leaks(leaks) + (f" ({note})" if note else ""),
+        }
+        if note:
+            warnings.append(note)
+    paths = write_split(result, out_dir)
+    return SplitRun(result=result, leaks=leaks, paths=paths, warnings=warnings, audited=audit)

@@ -402,19 +402,26 @@ def validate_path(
 ) -> tuple[Dataset | None, list[Finding]]:
     """Read an annotation set in any format and validate it; reading failures become findings."""
     from .io.coco import dataset_from_coco
-    from .io.formats import detect_format, get_format
+    from .io.formats import detect_format, get_format, read_dataset
+    from .io.options import MaskPngReadOptions, ReadOptions, ViaReadOptions
 
     path = Path(path)
     images = None if images_dir is None else Path(images_dir)
     try:
-        name = get_format(fmt, need="read").name if fmt else detect_format(path)
+        name = get_format(fmt if fmt else detect_format(path), need="read").name
         pre: list[Finding] = []
         if name == "coco":
+            # read leniently, so duplicate ids and short polygons become findings, not a stop
             doc, pre = _coco_duplicates(path, read_json(path))
             ds = dataset_from_coco(doc, path, strict=False)
         else:
-            opts = {} if images is None else {"images_dir": images}
-            raw, _ = get_format(name, need="read").load(path, opts)  # type: ignore[misc]
+            # the readers that look at image files need the folder (VIA for sizes)
+            opts: ReadOptions | None = None
+            if name == "via":
+                opts = ViaReadOptions(images_dir=images)
+            elif name == "mask_png":
+                opts = MaskPngReadOptions(images_dir=images)
+            raw, _ = read_dataset(name, path, opts)
             # expand class-agnostic ignore regions onto the source's own categories
             ds, _ = apply_categories(raw, keep_categories=True, source=path)
     except LabglassError as exc:

@@ -97,5 +97,5 @@ def test_coco_results_adapter_satisfies_the_protocol(tmp_path):
     assert isinstance(ad, Adapter)
     assert ad.metadata().weights_sha256 and ad.forward_only(None) is None
     p.write_text('{"not": "a list"}')
-    with pytest.raises(LabglassError, match="JSON list"):
+    with pytest.raises(LabglassError, match="not a JSON array"):
         load_adapter("coco-results", weights=p)

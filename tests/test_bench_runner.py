@@ -64,8 +64,10 @@ def test_coco_results_end_to_end_record(split, tmp_path, run_cli):
     )
     assert code == 0, err
     rec = read_record(out)
-    assert rec["headline"]["bf"] == pytest.approx(100.0)  # 1 px shift is within θ = 2 px
-    assert 0 < rec["headline"]["map75"] <= 100 and rec["headline"]["map50"] == pytest.approx(100.0)
+    assert rec["headline"]["BF"] == pytest.approx(100.0)  # 1 px shift is within θ = 2 px
+    assert 0 < rec["headline"]["mAP75"] <= 100 and rec["headline"]["mAP50"] == pytest.approx(100.0)
+    # the record's headline is the evaluator's, under the same names
+    assert rec["headline"] == rec["metrics"]["headline_percent"]
     assert rec["data"]["gt"] == "../data/gt.json" and rec["predictions"]["n"] == 10
     assert rec["timing"]["end_to_end_ms"] is None  # precomputed: nothing to time
     assert "--store-gt" in rec["command"] and "coco-results" in rec["command"]
@@ -185,8 +187,8 @@ def test_timed_run_with_an_in_memory_adapter(split, tmp_path):
         ),
         adapter=_CountingAdapter(gt),
     )
-    assert rec["headline"]["bf"] == pytest.approx(100.0)
-    assert rec["headline"]["map"] == pytest.approx(100.0)
+    assert rec["headline"]["BF"] == pytest.approx(100.0)
+    assert rec["headline"]["mAP50_95"] == pytest.approx(100.0)
     t = rec["timing"]
     assert t["end_to_end_ms"]["median"] > 0 and t["model_only_ms"]["median"] >= 0
     assert t["end_to_end_ms"]["protocol_ok"] is False  # 1 + 3 calls is not the protocol
@@ -218,7 +220,7 @@ def test_missing_image_is_named(split, tmp_path, run_cli):
 
 
 def test_exact_duplicate_detections_are_kept_once():
-    from labglass_is.bench.runner import drop_exact_duplicates
+    from labglass_is.metrics.results import drop_exact_duplicates
 
     rle = mask_ops.mask_to_rle(np.eye(4, dtype=bool))
     a = {"image_id": 1, "category_id": 2, "segmentation": rle, "score": 0.5}

@@ -166,7 +166,7 @@ def test_bad_xml_and_unknown_format(tmp_path, run_cli) -> None:
 
 def test_atomic_write_failure_keeps_previous_file(tmp_path, monkeypatch) -> None:
     from labglass_is import atomic
-    from labglass_is.convert import convert
+    from labglass_is.conversion import convert
 
     src = tmp_path / "c.json"
     src.write_text(json.dumps(COCO_OK))

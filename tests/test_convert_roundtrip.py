@@ -9,7 +9,7 @@ import pytest
 from conftest import fixture_path
 
 from labglass_is import masks
-from labglass_is.convert import convert
+from labglass_is.conversion import convert
 from labglass_is.io.coco import dataset_to_coco, read_coco
 
 

@@ -7,6 +7,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from labglass_is import imagehash
 from labglass_is.frames import analysis
 
 hashes = st.integers(min_value=0, max_value=2**64 - 1)
@@ -15,7 +16,7 @@ hashes = st.integers(min_value=0, max_value=2**64 - 1)
 @settings(max_examples=50, deadline=None)
 @given(st.lists(hashes, min_size=1, max_size=12), st.lists(hashes, min_size=1, max_size=12))
 def test_hamming_matrix_matches_bit_count(a: list[int], b: list[int]) -> None:
-    m = analysis.hamming_matrix(np.array(a, dtype=np.uint64), np.array(b, dtype=np.uint64))
+    m = imagehash.hamming_matrix(np.array(a, dtype=np.uint64), np.array(b, dtype=np.uint64))
     expected = [[(x ^ y).bit_count() for y in b] for x in a]
     assert m.tolist() == expected
 
@@ -23,9 +24,9 @@ def test_hamming_matrix_matches_bit_count(a: list[int], b: list[int]) -> None:
 @settings(max_examples=50, deadline=None)
 @given(hashes)
 def test_hash_hex_round_trip(h: int) -> None:
-    text = analysis.hash_hex(h)
+    text = imagehash.hash_hex(h)
     assert len(text) == 16
-    assert analysis.hash_from_hex(text) == h
+    assert imagehash.hash_from_hex(text) == h
 
 
 @settings(max_examples=30, deadline=None)
@@ -67,15 +68,15 @@ def test_sharpness_drops_under_blur_and_phash_tolerates_noise() -> None:
     assert analysis.sharpness(blurred) < 0.2 * analysis.sharpness(img)
     noisy = np.clip(img + np.random.default_rng(1).normal(0, 3, img.shape), 0, 255)
     noisy = noisy.astype(np.uint8)
-    assert analysis.hamming(analysis.phash(img), analysis.phash(noisy)) <= 4
+    assert imagehash.hamming(imagehash.phash(img), imagehash.phash(noisy)) <= 4
     other = _texture(seed=7)
-    assert analysis.hamming(analysis.phash(img), analysis.phash(other)) > 16
+    assert imagehash.hamming(imagehash.phash(img), imagehash.phash(other)) > 16
     assert analysis.ssim(img, img) == 1.0
     assert analysis.ssim(img, other) < 0.3
 
 
 def test_analysis_image_keeps_aspect_and_never_upscales() -> None:
     frame = np.zeros((464, 848, 3), np.uint8)
-    assert analysis.analysis_image(frame, 320).shape == (175, 320)
+    assert imagehash.analysis_image(frame, 320).shape == (175, 320)
     small = np.zeros((100, 200, 3), np.uint8)
-    assert analysis.analysis_image(small, 320).shape == (100, 200)
+    assert imagehash.analysis_image(small, 320).shape == (100, 200)

@@ -75,7 +75,7 @@ def test_each_broken_video_is_reported_and_the_rest_extracted(
 def test_cli_warns_per_video_and_exits_zero_when_something_was_read(
     videos: dict[str, Path], tmp_path: Path, run_cli
 ) -> None:
-    code, out, err = run_cli("frames", *videos.values(), "--out", tmp_path / "o", "--no-progress")
+    code, out, err = run_cli("frames", *videos.values(), "--out", tmp_path / "o", "--quiet")
     assert code == 0
     for name in ("truncated", "empty", "garbage", "missing"):
         assert str(videos[name]) in err

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
+from labglass_is import imagehash
 from labglass_is.errors import LabglassError
 from labglass_is.frames import FrameFilterConfig, analysis, extract_frames, read_manifest
 from tests.conftest import fixture_path
@@ -66,12 +67,12 @@ def test_no_two_kept_frames_are_duplicates(extracted: Path) -> None:
     entries = read_manifest(extracted)
     hashes, thumbs = [], []
     for e in entries:
-        gray = analysis.analysis_image(cv2.imread(str(extracted / e.file)), cfg.analysis_width)
-        hashes.append(analysis.phash(gray))
+        gray = imagehash.analysis_image(cv2.imread(str(extracted / e.file)), cfg.analysis_width)
+        hashes.append(imagehash.phash(gray))
         thumbs.append(analysis.thumbnail(gray, cfg.ssim_width))
     for i in range(len(entries)):
         for j in range(i + 1, len(entries)):
-            if analysis.hamming(hashes[i], hashes[j]) <= cfg.dup_hamming:
+            if imagehash.hamming(hashes[i], hashes[j]) <= cfg.dup_hamming:
                 assert analysis.ssim(thumbs[i], thumbs[j]) < cfg.dup_ssim + 0.01, (i, j)
 
 

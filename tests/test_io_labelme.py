@@ -14,11 +14,11 @@ from PIL import Image as PILImage
 from PIL import ImageDraw
 
 from labglass_is import masks
-from labglass_is.convert import convert
+from labglass_is.conversion import convert
 from labglass_is.dataset import Dataset, Image, Instance
 from labglass_is.io.coco import read_coco
-from labglass_is.io.labelme import load_labelme, read_labelme, write_labelme
-from labglass_is.label_map import load_categories
+from labglass_is.io.labelme import load_labelme, write_labelme
+from labglass_is.label_map import apply_categories, load_categories
 from labglass_is.taxonomy import default_taxonomy
 
 
@@ -35,7 +35,7 @@ def labelme_pil_mask(polygons: list[np.ndarray], h: int, w: int) -> np.ndarray:
 def labelme_vs_reference():
     root = fixture_path("labelme_instance_seg")
     tax = load_categories(root / "reference_voc" / "class_names.txt")
-    ds = read_labelme(root / "data_annotated", taxonomy=tax)
+    ds, _ = apply_categories(load_labelme(root / "data_annotated")[0], tax)
     ref = json.loads((root / "reference_coco" / "annotations.json").read_text())
     return ds, ref
 
@@ -171,11 +171,11 @@ def _toy_dataset() -> Dataset:
 
 def test_write_read_roundtrip_keeps_everything(tmp_path) -> None:
     ds = _toy_dataset()
-    paths = write_labelme(ds, tmp_path)
+    paths = write_labelme(ds, tmp_path).paths
     assert paths == [tmp_path / "scene_a" / "frame_000.json"]
     doc = json.loads(paths[0].read_text())
     assert doc["imagePath"] == "frame_000.png"
-    back = read_labelme(tmp_path)
+    back, _ = apply_categories(load_labelme(tmp_path)[0])
     img, orig = back.images[0], ds.images[0]
     assert img.id == 7 and img.provenance.video_id == "scene_a" and img.provenance.frame_index == 0
     assert [i.id for i in img.instances] == [1, 2, 3, 4]
@@ -192,7 +192,7 @@ def test_image_root_and_embedding(tmp_path) -> None:
     imgs.mkdir(parents=True)
     PILImage.new("RGB", (200, 120), (1, 2, 3)).save(imgs / "frame_000.png")
     out = tmp_path / "ann"
-    (p,) = write_labelme(ds, out, image_root=tmp_path / "images", embed_images=True)
+    (p,) = write_labelme(ds, out, image_root=tmp_path / "images", embed_images=True).paths
     doc = json.loads(p.read_text())
     assert doc["imagePath"] == "../../images/scene_a/frame_000.png"
     emb = PILImage.open(io.BytesIO(base64.b64decode(doc["imageData"])))

@@ -7,14 +7,16 @@ from conftest import fixture_path
 from PIL import Image as PILImage
 
 from labglass_is import masks
-from labglass_is.io.labelme import read_labelme
-from labglass_is.io.mask_png import load_mask_png, read_mask_png
-from labglass_is.label_map import load_categories
+from labglass_is.io.labelme import load_labelme
+from labglass_is.io.mask_png import load_mask_png
+from labglass_is.label_map import apply_categories, load_categories
 
 
 def test_cleargrasp_components_are_instances() -> None:
     root = fixture_path("cleargrasp_real_d435")
-    ds = read_mask_png(root, keep_categories=True, label="transparent_object")
+    ds, _ = apply_categories(
+        load_mask_png(root, label="transparent_object")[0], keep_categories=True
+    )
     assert ds.taxonomy.names == ["transparent_object"]
     counts = {img.file_name: len(img.instances) for img in ds.images}
     # frame 80 has 4 bottles (fixture README); the others counted from their masks
@@ -54,9 +56,9 @@ def test_min_area_and_connectivity(tmp_path) -> None:
 def test_voc_rasters_agree_with_labelme_polygons() -> None:
     """labelme's VOC rasters vs its polygons: same instances, classes, and labelme-fat masks."""
     root = fixture_path("labelme_instance_seg")
-    ds = read_mask_png(root / "reference_voc", keep_categories=True)
+    ds, _ = apply_categories(load_mask_png(root / "reference_voc")[0], keep_categories=True)
     tax = load_categories(root / "reference_voc" / "class_names.txt")
-    polys = read_labelme(root / "data_annotated", taxonomy=tax)
+    polys, _ = apply_categories(load_labelme(root / "data_annotated")[0], tax)
     by_stem = {img.file_name.rsplit(".", 1)[0]: img for img in polys.images}
     n = 0
     for img in ds.images:

@@ -10,9 +10,10 @@ import yaml
 from PIL import Image as PILImage
 
 from labglass_is import masks
-from labglass_is.convert import convert
+from labglass_is.conversion import convert
 from labglass_is.dataset import Dataset, Image, Instance
-from labglass_is.io.yolo_seg import INDEX_FILE, bridge_parts, read_yolo_seg, write_yolo_seg
+from labglass_is.io.options import YoloSegWriteOptions
+from labglass_is.io.yolo_seg import INDEX_FILE, bridge_parts, load_yolo_seg, write_yolo_seg
 from labglass_is.taxonomy import default_taxonomy
 
 
@@ -55,7 +56,7 @@ def test_layout_data_yaml_and_class_index(tmp_path) -> None:
     assert [ln.split()[0] for ln in line0] == ["12", "0"]  # category id - 1
     assert (out / "images" / "val" / "f2.png").is_file()
     # and back: ids, splits, names and masks
-    back = read_yolo_seg(out)
+    back, _ = load_yolo_seg(out)
     assert [im.id for im in back.images] == [10, 11, 12]
     assert [im.attributes["split"] for im in back.images] == ["train", "train", "val"]
     for a, b in zip(ds.images, back.images):
@@ -71,7 +72,7 @@ def test_link_images_and_read_without_index(tmp_path) -> None:
     assert rep.images == {"linked": 3}
     assert os.path.islink(out / "images" / "train" / "f0.png")
     (out / INDEX_FILE).unlink()
-    back = read_yolo_seg(out)  # sizes from the image files, names from data.yaml
+    back, _ = load_yolo_seg(out)  # sizes from the image files, names from data.yaml
     assert len(back.images) == 3 and back.images[0].width == 64
     assert back.num_instances == 6
 
@@ -116,7 +117,8 @@ def test_convert_reports_yolo_losses(tmp_path) -> None:
     from labglass_is.io.coco import write_coco
 
     write_coco(ds, tmp_path / "c.json")
-    rep = convert(tmp_path / "c.json", tmp_path / "y", "coco", "yolo", images_dir=imgs)
+    opts = YoloSegWriteOptions(image_root=imgs)
+    rep = convert(tmp_path / "c.json", tmp_path / "y", "coco", "yolo", write_options=opts)
     assert rep.lossy == {
         "crowd_regions_dropped": 1,
         "holes_bridged": 1,
@@ -125,7 +127,7 @@ def test_convert_reports_yolo_losses(tmp_path) -> None:
     }
     s = rep.summary()
     assert "LOSSY: 1 crowd regions left out" in s and "LOSSY: 4 multi-part" in s
-    back = read_yolo_seg(tmp_path / "y")
+    back, _ = load_yolo_seg(tmp_path / "y")
     got = back.images[0].instances[2]
     assert masks.mask_iou(got.mask(48, 64), blob) == 1.0  # the hole survived the bridging
 

@@ -30,7 +30,7 @@ def board(tmp_path):
     base = json.loads((dst / "results" / "ci-tiny.json").read_text())
     for name, bf, ms in (("fast-weak", 20.0, 5.0), ("slow-strong", 90.0, 80.0)):
         d = json.loads(json.dumps(base))
-        d["name"], d["headline"]["bf"] = name, bf
+        d["name"], d["headline"]["BF"] = name, bf
         d["timing"]["end_to_end_ms"] = {"median": ms, "iqr": 1.0}
         d["model"]["params"] = 2_500_000
         (dst / "results" / f"{name}.json").write_text(json.dumps(d))
@@ -81,8 +81,12 @@ def test_records_are_validated_with_the_key_named(tmp_path, board):
     with pytest.raises(LabglassError, match="x.json: timing: missing key 'timing'"):
         validate_record(bad, "x.json")
     bad = json.loads(json.dumps(good))
-    bad["headline"]["bf"] = "high"
-    with pytest.raises(LabglassError, match="headline.bf"):
+    bad["headline"]["BF"] = "high"
+    with pytest.raises(LabglassError, match="headline.BF"):
+        validate_record(bad, "x.json")
+    bad = json.loads(json.dumps(good))
+    bad["headline"]["bf"] = 50.0  # a name the headline does not have
+    with pytest.raises(LabglassError, match="headline.bf: 'bf' is not a headline name"):
         validate_record(bad, "x.json")
     (board / "results" / "broken.json").write_text("{")
     with pytest.raises(LabglassError, match="broken.json: not valid JSON"):
@@ -91,8 +95,11 @@ def test_records_are_validated_with_the_key_named(tmp_path, board):
 
 def test_reported_rows_must_be_numbers(tmp_path):
     p = tmp_path / "r.yaml"
-    p.write_text("table_I:\n  rows:\n    - {model: SOLO, bf: 'about 70'}\n")
-    with pytest.raises(LabglassError, match=r"table_I.rows\[0\].bf"):
+    p.write_text("table_I:\n  rows:\n    - {model: SOLO, BF: 'about 70'}\n")
+    with pytest.raises(LabglassError, match=r"table_I.rows\[0\].BF"):
+        load_reported(p)
+    p.write_text("table_I:\n  rows:\n    - {model: SOLO, bf: 70.1}\n")
+    with pytest.raises(LabglassError, match=r"table_I.rows\[0\].bf: unknown column"):
         load_reported(p)
     assert load_reported(ROOT / "leaderboard" / "reported_in_paper.yaml")["table_I"]["rows"]
 

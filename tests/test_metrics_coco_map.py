@@ -59,14 +59,14 @@ def test_reproduces_official_output(gt_doc, kind: str, capsys) -> None:
 def test_evaluate_reproduces_segm_and_box(gt_doc) -> None:
     seg = evaluate(gt_doc, _results("segm"), score_sweep=None)
     assert seg.segm.stats["AP"] == 0.3195452758576433
-    assert seg.headline()["mAP50"] == pytest.approx(56.22883972521636)
+    assert seg.headline().mAP50 == pytest.approx(56.22883972521636)
     box = evaluate(
         fixture_path("coco_val2014_100", "instances_val2014_100.json"),
         fixture_path("coco_val2014_100", "instances_val2014_fakebbox100_results.json"),
     )
     assert box.segm is None and box.scores is None
     assert [round(box.bbox.stats[n], 3) for n in STAT_NAMES] == _official("bbox")
-    assert box.headline()["box_mAP50_95"] == pytest.approx(50.45806987249628)
+    assert box.headline().box_mAP50_95 == pytest.approx(50.45806987249628)
 
 
 def test_gt_document_not_modified(gt_doc) -> None:
@@ -135,7 +135,7 @@ def test_ignore_regions_are_honoured_in_map_and_bf() -> None:
     rep = evaluate(doc, res, score_threshold=0.25)
     o = rep.scores.overall
     assert (o["tp"], o["fp"], o["fn"], o["ignored"]) == (1, 0, 0, 2)
-    assert rep.headline()["BF"] == pytest.approx(100.0)
+    assert rep.headline().BF == pytest.approx(100.0)
 
 
 def test_empty_results_give_zero_ap(gt_doc) -> None:

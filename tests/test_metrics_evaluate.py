@@ -92,9 +92,9 @@ def test_known_outcome() -> None:
     # reference mIoU: best IoU of any same-class prediction, the missed beaker (IoU 0) left out
     assert o["miou_reference"] == pytest.approx((1.0 + iou_rod) / 2)
     h = rep.headline()
-    assert h["BF"] == pytest.approx(100 * o["bf"])
-    assert h["slender_BF"] == pytest.approx(100 * s["bf"])
-    assert (h["n_images"], h["n_gt"], h["n_pred"]) == (3, 3, 5)
+    assert h.BF == pytest.approx(100 * o["bf"])
+    assert h.slender_BF == pytest.approx(100 * s["bf"])
+    assert (h.n_images, h.n_gt, h.n_pred) == (3, 3, 5)
     per = {c["name"]: c for c in rep.scores.per_category}
     assert per["beaker"]["tp"] == 1 and per["beaker"]["fn"] == 1 and per["beaker"]["fp"] == 1
     assert per["glass_rod"]["bf"] == pytest.approx(f_rod)
@@ -163,8 +163,8 @@ def test_any_coco_dataset_without_slender_classes() -> None:
     doc["categories"] = [dict(c, name=f"class_{c['id']}") for c in doc["categories"]]
     rep = evaluate(doc, make_split()[1])
     assert rep.settings["slender_categories"] == []
-    assert rep.headline()["slender_BF"] is None
-    assert rep.headline()["BF"] is not None
+    assert rep.headline().slender_BF is None
+    assert rep.headline().BF is not None
 
 
 def test_invalid_results_stop_scoring() -> None:
@@ -179,7 +179,7 @@ def test_fraction_tolerance_is_stated() -> None:
     rep = evaluate(ds, results, bf_tolerance=0.01)
     assert rep.settings["bf_tolerance_unit"] == "fraction of image diagonal"
     assert rep.settings["bf_tolerance_pixels_by_image_size"] == {"160x120": 2.0}
-    assert rep.headline()["BF"] == pytest.approx(evaluate(ds, results).headline()["BF"])
+    assert rep.headline().BF == pytest.approx(evaluate(ds, results).headline().BF)
 
 
 def test_cli_eval(tmp_path, run_cli) -> None:
@@ -189,7 +189,7 @@ def test_cli_eval(tmp_path, run_cli) -> None:
     pred.write_text(json.dumps(results))
     out = tmp_path / "out" / "eval.json"
     code, stdout, stderr = run_cli(
-        "eval", "--gt", gt, "--pred", pred, "--json", out, "--plots", tmp_path / "plots"
+        "eval", "--gt", gt, "--pred", pred, "--report", out, "--plots", tmp_path / "plots"
     )
     assert code == 0, stderr
     assert "BF@2px" in stdout and "slender BF" in stdout and "mAP50" in stdout
@@ -205,7 +205,7 @@ def test_cli_eval(tmp_path, run_cli) -> None:
     results[0]["image_id"] = 99
     pred.write_text(json.dumps(results))
     before = out.read_text()
-    code, stdout, stderr = run_cli("eval", "--gt", gt, "--pred", pred, "--json", out)
+    code, stdout, stderr = run_cli("eval", "--gt", gt, "--pred", pred, "--report", out)
     assert code == 1
     assert stderr.count("\n") == 1 and "results[0]" in stderr and "unknown_image_id" in stderr
     assert out.read_text() == before
@@ -220,25 +220,34 @@ def test_cli_eval(tmp_path, run_cli) -> None:
 def test_empty_results() -> None:
     ds, _ = make_split()
     rep = evaluate(ds, [])
-    assert rep.headline()["BF"] == 0.0 and rep.headline()["mAP50_95"] == 0.0
+    assert rep.headline().BF == 0.0 and rep.headline().mAP50_95 == 0.0
     assert rep.scores.overall["fn"] == 3
     assert [f["code"] for f in rep.validation["findings"]] == ["empty"]
 
 
-def test_fast_gt_loader_equals_dataset_rasterisation() -> None:
-    from labglass_is.metrics.gt import ground_truth_from_coco, ground_truth_from_dataset
+def test_ground_truth_regions_equal_pycocotools_rasterisation() -> None:
+    """The GT is read once, by io.coco; its regions are what pycocotools makes of the raw file."""
+    import contextlib
+    import io
 
-    doc = json.loads(fixture_path("coco_val2014_100", "instances_val2014_100.json").read_text())
-    fast = ground_truth_from_coco(doc)
-    from labglass_is.io.coco import dataset_from_coco
+    from pycocotools.coco import COCO
 
-    slow = ground_truth_from_dataset(dataset_from_coco(doc))
-    assert len(fast.images) == len(slow.images) == 100
-    for a, b in zip(fast.images, slow.images):
-        assert [(r.category_id, r.crowd, r.rle["counts"]) for r in a.regions] == [
-            (r.category_id, r.crowd, r.rle["counts"]) for r in b.regions
+    from labglass_is.metrics.gt import load_ground_truth
+
+    path = fixture_path("coco_val2014_100", "instances_val2014_100.json")
+    doc = json.loads(path.read_text())
+    truth = load_ground_truth(path)
+    with contextlib.redirect_stdout(io.StringIO()):
+        coco = COCO()
+        coco.dataset = doc
+        coco.createIndex()
+    assert len(truth.images) == 100 and truth.source == str(path)
+    for img in truth.images:
+        anns = coco.imgToAnns[img.id]
+        assert [(r.category_id, r.crowd, r.rle["counts"]) for r in img.regions] == [
+            (a["category_id"], bool(a["iscrowd"]), coco.annToRLE(a)["counts"]) for a in anns
         ]
-    assert fast.n_regions == 839 and fast.n_regular == 830
+    assert truth.n_regions == 839 and truth.n_regular == 830
 
 
 @pytest.mark.parametrize(
@@ -246,16 +255,19 @@ def test_fast_gt_loader_equals_dataset_rasterisation() -> None:
     [
         (
             lambda d: d["annotations"][0].update(image_id=999),
-            "annotations[0]: unknown image_id 999",
+            "annotations[0] (id 1): unknown image_id 999",
         ),
         (
             lambda d: d["annotations"][1].update(segmentation=[[1, 2, 3, "x", 5, 6]]),
-            "annotations[1]: polygon part 0 has a coordinate",
+            "annotations[1] (id 2): polygon part 0 has a coordinate",
         ),
-        (lambda d: d["annotations"][0].update(segmentation=[[1, 2, 3, 4]]), "annotations[0]: poly"),
+        (
+            lambda d: d["annotations"][0].update(segmentation=[[1, 2, 3, 4]]),
+            "annotations[0] (id 1): poly",
+        ),
         (
             lambda d: d["annotations"][0].update(segmentation={"size": [5, 5], "counts": "0"}),
-            "annotations[0]: RLE size",
+            "annotations[0] (id 1): RLE size",
         ),
         (lambda d: d["images"].append(dict(d["images"][0])), "duplicate image id"),
         (lambda d: d.pop("categories"), "missing or non-list 'categories'"),

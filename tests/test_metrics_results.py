@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 
 from labglass_is import masks as mask_ops
 from labglass_is.errors import LabglassError
+from labglass_is.io.coco import rle_run_lengths
 from labglass_is.metrics.results import (
     iter_json_array,
     load_results,
-    rle_run_lengths,
     validate_results,
 )
 from tests.conftest import fixture_path

@@ -30,7 +30,7 @@ def _meta(name: str, nc: int = 21, size: str = "s"):
         ("p2", "s", 21, 7_604_874),
         ("p2-edge", "s", 21, 8_775_055),
         ("full", "s", 21, 8_775_055),
-        # Known YOLOv5 totals and the authors' n-sized default cfg (spec §1.7).
+        # Known YOLOv5 totals and the authors' n-sized default cfg (docs/authors_code.md §1.7).
         ("baseline", "s", 80, 7_621_277),
         ("edge-v3", "n", 21, 2_788_238),
     ],
@@ -85,7 +85,8 @@ def test_flops_and_the_lite_edge_budget():
     full = compute_report("full", 21, "s", (640, 640))
     lite = compute_report("full-lite", 21, "s", (640, 640))
     base = compute_report("baseline", 21, "s", (640, 640))
-    # The reference's ASPP at stride 4 is about half of the whole model (spec: ~66.5 GF, ~35).
+    # The reference's ASPP at stride 4 is about half of the whole model
+    # (docs/authors_code.md §1.2: ~66.5 GF, ~35).
     assert 60 < full.gflops < 72
     assert full.edge_gflops > 0.5 * full.gflops
     assert lite.edge_gflops <= 0.40 * full.edge_gflops

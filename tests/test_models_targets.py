@@ -37,7 +37,7 @@ def test_reference_recipe_on_a_circle_is_sparse_and_fragmented():
     cv2.circle(m, (320, 320), 100, 1, -1)
     ref, con = edge_label_reference([m], S), edge_label_contour([m], S)
     assert ref.shape == con.shape == (160, 160)
-    # spec §3 measured ~113 px in ~20 fragments for the reference recipe
+    # docs/authors_code.md §3 measured ~113 px in ~20 fragments for the reference recipe
     assert 90 <= ref.sum() <= 130
     assert _components(ref) >= 15
     assert _components(con) == 1

@@ -62,7 +62,7 @@ def test_small_model_overfits_a_handful_of_images(toy, tmp_path):
     first = np.mean([float(r["train_total"]) for r in rows[:5]])
     last = np.mean([float(r["train_total"]) for r in rows[-5:]])
     assert last < 0.5 * first
-    assert float(rows[-1]["mask_map50"]) > 0.8, rows[-1]
+    assert float(rows[-1]["mAP50"]) > 80, rows[-1]  # percent, as every headline number
     assert (run / "best.pt").is_file() and (run / "last.pt").is_file()
     assert (run / "results.png").stat().st_size > 0
     summary = json.loads((run / "summary.json").read_text())

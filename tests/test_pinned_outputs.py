@@ -13,7 +13,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from conftest import fixture_path
 
 PINNED = Path(__file__).resolve().parent / "pinned"

@@ -25,8 +25,8 @@ def test_qa_cli_writes_recording_and_report(run_cli, coco):
     root, gt, res = coco
     out = root / "out" / "qa.rrd"
     code, stdout, stderr = run_cli(
-        "qa", gt, "--out", out, "--pred", res, "--sort", "worst-bf", "--json", root / "r.json",
-        "--no-progress", "--verify",
+        "qa", gt, "--out", out, "--pred", res, "--sort", "worst-bf", "--report", root / "r.json",
+        "--quiet", "--verify",
     )  # fmt: skip
     assert code == 0, stderr
     assert f"verified {out}: 3 frames" in stdout and "21 classes" in stdout
@@ -47,13 +47,13 @@ def test_qa_cli_with_validate_findings(run_cli, coco):
     dup = dict(doc["annotations"][0], id=9999)  # an exact duplicate on image 1
     doc["annotations"].append(dup)
     gt.write_text(json.dumps(doc))
-    code, _, stderr = run_cli("validate", gt, "--images", gt.parent, "--json", root / "f.json")
+    code, _, stderr = run_cli("validate", gt, "--images", gt.parent, "--report", root / "f.json")
     findings = json.loads((root / "f.json").read_text())["findings"]
     on_image_1 = [f for f in findings if f.get("image_id") == 1]
     assert on_image_1, findings
     for flag in (["--findings", root / "f.json"], ["--validate"]):
         out = root / "q.rrd"
-        code, stdout, stderr = run_cli("qa", gt, "--out", out, *flag, "--no-progress")
+        code, stdout, stderr = run_cli("qa", gt, "--out", out, *flag, "--quiet")
         assert code == 0, stderr
         logs = read_recording(out).values(E.FINDINGS, "TextLog:text")
         assert {t[E.IMAGE_ID] for t, _ in logs} >= {1}
@@ -71,7 +71,7 @@ def test_qa_cli_with_validate_findings(run_cli, coco):
 )
 def test_qa_cli_bad_arguments(run_cli, coco, args, message):
     root, gt, _ = coco
-    code, stdout, stderr = run_cli("qa", gt, "--out", root / "q.rrd", *args, "--no-progress")
+    code, stdout, stderr = run_cli("qa", gt, "--out", root / "q.rrd", *args, "--quiet")
     assert code == 1
     assert message in stderr and len(stderr.strip().splitlines()) == 1
     assert not (root / "q.rrd").exists()
@@ -84,7 +84,7 @@ def test_qa_cli_bad_results_leave_old_output_untouched(run_cli, coco):
     entries = json.loads(res.read_text())
     entries[2]["image_id"] = 12345
     res.write_text(json.dumps(entries))
-    code, _, stderr = run_cli("qa", gt, "--out", out, "--pred", res, "--no-progress")
+    code, _, stderr = run_cli("qa", gt, "--out", out, "--pred", res, "--quiet")
     assert code == 1
     assert "results[2]" in stderr and "12345" in stderr
     assert out.read_bytes() == b"previous recording"
@@ -102,7 +102,7 @@ def test_qa_cli_spawn_opens_the_viewer(run_cli, coco, monkeypatch):
     opened = []
     monkeypatch.setattr(qa, "spawn_viewer", lambda paths: opened.append(list(paths)))
     root, gt, _ = coco
-    code, _, stderr = run_cli("qa", gt, "--out", root / "q.rrd", "--spawn", "--no-progress")
+    code, _, stderr = run_cli("qa", gt, "--out", root / "q.rrd", "--spawn", "--quiet")
     assert code == 0, stderr
     assert opened == [[root / "q.rrd"]]
 
@@ -118,7 +118,7 @@ def test_rerun_cli_verifies_the_recording(run_cli, coco):
     root, gt, res = coco
     code, _, stderr = run_cli(
         "qa", gt, "--out", root / "v.rrd", "--pred", res, "--max-frames-per-recording", "2",
-        "--no-progress",
+        "--quiet",
     )  # fmt: skip
     assert code == 0, stderr
     parts = [root / "v_000.rrd", root / "v_001.rrd"]
@@ -140,8 +140,8 @@ def test_same_inputs_same_recording(run_cli, coco):
         pytest.skip("the rerun executable of rerun-sdk is not on PATH")
     root, gt, res = coco
     for name in ("a.rrd", "b.rrd"):
-        assert run_cli("qa", gt, "--out", root / name, "--pred", res, "--no-progress")[0] == 0
-    assert run_cli("qa", gt, "--out", root / "c.rrd", "--no-progress")[0] == 0
+        assert run_cli("qa", gt, "--out", root / name, "--pred", res, "--quiet")[0] == 0
+    assert run_cli("qa", gt, "--out", root / "c.rrd", "--quiet")[0] == 0
 
     def same(x: str, y: str) -> bool:
         cmd = [exe, "rrd", "compare", str(root / x), str(root / y)]

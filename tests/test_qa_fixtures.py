@@ -25,10 +25,11 @@ LABEL = re.compile(r"\| IoU (\d\.\d{3}) \| BF (\d\.\d{3})$")
 
 
 def test_labelme_multipart_and_ignore_regions(tmp_path):
-    from labglass_is.io.labelme import read_labelme
+    from labglass_is.io.labelme import load_labelme
+    from labglass_is.label_map import apply_categories
 
     src = fixture_path("labelme_instance_seg", "data_annotated")
-    ds = read_labelme(src, keep_categories=True)
+    ds, _ = apply_categories(load_labelme(src)[0], keep_categories=True)
     rep = build_qa_recording(ds, src, tmp_path / "lm.rrd", progress=False)
     c = read_recording(rep.paths[0], keep_pixels=True)
     assert c.frames() == [0, 1, 2]

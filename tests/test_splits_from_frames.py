@@ -53,7 +53,7 @@ def test_cli_splits_unannotated_frames_by_cluster(tmp_path: Path, run_cli) -> No
     video = tmp_path / "take.avi"
     make_redundancy_video(video, n_views=16, size=(160, 120), step=40, seed=3)
     code, _, err = run_cli(
-        "frames", video, "--out", tmp_path / "f", "--min-interval", "0", "--no-progress"
+        "frames", video, "--out", tmp_path / "f", "--min-interval", "0", "--quiet"
     )
     assert code == 0, err
     code, out, err = run_cli(

@@ -43,10 +43,11 @@ def labelme_bench(tmp_path_factory):
 
 
 def test_labelme_output_converts_back_to_the_masks(labelme_bench) -> None:
-    from labglass_is.io.labelme import read_labelme
+    from labglass_is.io.labelme import load_labelme
+    from labglass_is.label_map import apply_categories
 
     root, paths = labelme_bench
-    ds = read_labelme(paths.annotations)
+    ds, _ = apply_categories(load_labelme(paths.annotations)[0])
     assert len(ds.images) == 9 and ds.num_instances == paths.n_instances > 9
     ious = _check_roundtrip(root, ds)
     assert min(ious) >= 0.98

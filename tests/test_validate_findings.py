@@ -8,7 +8,8 @@ from pathlib import Path
 from conftest import fixture_path
 from PIL import Image as PILImage
 
-from labglass_is.io.labelme import read_labelme
+from labglass_is.io.labelme import load_labelme
+from labglass_is.label_map import apply_categories
 from labglass_is.validate import validate_dataset, validate_path
 
 
@@ -61,7 +62,7 @@ def _crafted(tmp_path: Path) -> Path:
 
 
 def test_each_check_fires_where_expected(tmp_path) -> None:
-    ds = read_labelme(_crafted(tmp_path), keep_categories=True)
+    ds, _ = apply_categories(load_labelme(_crafted(tmp_path))[0], keep_categories=True)
     found = validate_dataset(ds, overlap_threshold=0.5)
     by_file: dict[str, set[str]] = {}
     for f in found:
@@ -87,7 +88,7 @@ def test_each_check_fires_where_expected(tmp_path) -> None:
 def test_cli_exit_codes_and_json(tmp_path, run_cli) -> None:
     d = _crafted(tmp_path)
     out = tmp_path / "findings.json"
-    code, stdout, _ = run_cli("validate", d, "--json", out)
+    code, stdout, _ = run_cli("validate", d, "--report", out)
     assert code == 1
     assert "error(s)" in stdout.splitlines()[-1]
     doc = json.loads(out.read_text())

@@ -6,8 +6,15 @@ returns :class:`~labglass_is.predictions.InstancePredictions` at native resoluti
 """
 
 from .base import Adapter, AdapterMetadata, DryRunCheck, LabelMap, sha256_file
-from .baseline_config import BaselineConfig, load_baseline_config
-from .registry import ADAPTERS, AdapterSpec, dry_run, get_spec, load_adapter
+from .baseline_config import BaselineConfig
+from .registry import (
+    ADAPTERS,
+    AdapterSpec,
+    dry_run,
+    get_spec,
+    load_adapter,
+    load_baseline_config,
+)
 
 __all__ = [
     "ADAPTERS",

@@ -138,9 +138,10 @@ def check_module(module: str, install: str) -> DryRunCheck:
 class LabelMap:
     """Model label (0-based index, or class name) to taxonomy category id.
 
-    Default: taxonomy id = index + 1 (the authors' YOLO convention, DESIGN.md §3). When the model
-    carries class names and every one is a taxonomy name, names win, so a model trained with a
-    different class order is still scored correctly. An explicit ``{index: id}`` map overrides.
+    Default: taxonomy id = index + 1 (the authors' YOLO convention; docs/conventions.md,
+    Taxonomy). When the model carries class names and every one is a taxonomy name, names win,
+    so a model trained with a different class order is still scored correctly. An explicit
+    ``{index: id}`` map overrides.
     """
 
     def __init__(

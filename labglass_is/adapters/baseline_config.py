@@ -18,6 +18,7 @@ following the README); ``--weights`` / ``--model-config`` on the command line ov
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,8 +73,12 @@ class BaselineConfig:
         }
 
 
-def load_baseline_config(path: str | Path) -> BaselineConfig:
-    """Read and check one baseline yaml; LabglassError naming the file and the key."""
+def parse_baseline_config(path: str | Path, known_adapters: Collection[str]) -> BaselineConfig:
+    """Read and check one baseline yaml; LabglassError naming the file and the key.
+
+    ``known_adapters`` are the names its ``adapter`` may take (the registry's: see
+    :func:`labglass_is.adapters.registry.load_baseline_config`).
+    """
     p = Path(path)
     try:
         doc = yaml.safe_load(p.read_text(encoding="utf-8"))
@@ -95,11 +100,9 @@ def load_baseline_config(path: str | Path) -> BaselineConfig:
     notes = doc.get("notes") or []
     if isinstance(notes, str):
         notes = [notes]
-    from .registry import ADAPTERS  # late: registry imports this module
-
-    if doc["adapter"] not in ADAPTERS:
+    if doc["adapter"] not in known_adapters:
         raise LabglassError(
-            f"unknown adapter {doc['adapter']!r}; known: {', '.join(ADAPTERS)}",
+            f"unknown adapter {doc['adapter']!r}; known: {', '.join(known_adapters)}",
             path=p,
             record="adapter",
         )

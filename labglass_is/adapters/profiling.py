@@ -1,5 +1,5 @@
-"""Parameter and FLOP counting for torch modules (DESIGN.md §4: ``sum(p.numel())`` and torch's
-flop counter at a stated input size)."""
+"""Parameter and FLOP counting for torch modules (docs/metrics.md, Speed): ``sum(p.numel())``
+and torch's flop counter at a stated input size."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from typing import Any
 from ..errors import LabglassError, MissingDependencyError
 from ..taxonomy import Taxonomy
 from .base import Adapter, DryRunCheck
-from .baseline_config import BaselineConfig, load_baseline_config
+from .baseline_config import BaselineConfig, parse_baseline_config
 
 
 @dataclass(frozen=True)
@@ -124,6 +124,11 @@ ADAPTERS: dict[str, AdapterSpec] = {
         ),
     )
 }
+
+
+def load_baseline_config(path: str | Path) -> BaselineConfig:
+    """Read and check one baseline yaml (``baselines/*.yaml``) against the known adapters."""
+    return parse_baseline_config(path, ADAPTERS)
 
 
 def get_spec(name: str) -> AdapterSpec:

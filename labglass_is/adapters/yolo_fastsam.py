@@ -1,14 +1,14 @@
 """The paper's YOLO+FastSAM baseline: YOLO boxes prompt FastSAM's everything-masks.
 
-Protocol of the authors' ``yolo_3D/val.py`` (spec §6.14): a fine-tuned YOLO11n-seg detector at
-conf 0.3 gives boxes; each box is a ``bboxes`` prompt to FastSAM-x (imgsz 640, conf 0.4, iou 0.9,
-retina masks) and the first returned mask is that detection's mask; class and score are the
+Protocol of the authors' ``yolo_3D/val.py`` (docs/authors_code.md §6.14): a fine-tuned YOLO11n-seg
+detector at conf 0.3 gives boxes; each box is a ``bboxes`` prompt to FastSAM-x (imgsz 640, conf 0.4,
+iou 0.9, retina masks) and the first returned mask is that detection's mask; class and score are the
 detector's. FastSAM's everything pass runs once per image; each box then gets the mask that
-Ultralytics' box prompt (``FastSAMPredictor.prompt``, 8.4) picks for a single box: the largest
-(mask area inside the box) / (box area + mask area - mask area inside the box), boxes truncated
-to int32 and clipped, first index on ties, in float32 as torch divides. That is exactly what
-prompting box by box returns, without re-running the network per box (the test checks it
-against Ultralytics' own code). A box for which FastSAM has no mask at all is dropped (counted in
+Ultralytics' box prompt (``FastSAMPredictor.prompt``, 8.4) picks for a single box: the largest (mask
+area inside the box) / (box area + mask area - mask area inside the box), boxes truncated to int32
+and clipped, first index on ties, in float32 as torch divides. That is exactly what prompting box by
+box returns, without re-running the network per box (the test checks it against Ultralytics' own
+code). A box for which FastSAM has no mask at all is dropped (counted in
 ``extra["boxes_without_mask"]``).
 """
 

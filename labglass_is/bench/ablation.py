@@ -20,9 +20,12 @@ from typing import Any
 
 from ..atomic import write_json, write_text
 from ..errors import LabglassError
+from ..metrics.headline import LABELS, Headline
 from .runner import BenchRun, run_benchmark
 
 ALL_CONFIGS = ("baseline", "simam", "p2", "p2-edge", "full", "full-lite")
+#: The paper's Table II score columns (headline names), each with its ``*_std`` over seeds.
+ABLATION_SCORES = ("BF", "slender_BF", "mAP50", "mAP50_95", "mIoU", "mIoU_reference")
 
 
 @dataclass
@@ -114,8 +117,9 @@ def _mean_std(vals: list[float | None]) -> tuple[float | None, float | None]:
 def ablation_row(model: str, recs: list[dict[str, Any]]) -> dict[str, Any]:
     """One Table II row (mean and std over seeds) from the benchmark records of one config."""
     row: dict[str, Any] = {"config": model, "n_seeds": len(recs)}
-    for key in ("bf", "bf_slender", "map50", "map", "miou", "miou_reference"):
-        row[key], row[f"{key}_std"] = _mean_std([r["headline"][key] for r in recs])
+    heads = [Headline.from_dict(r["headline"]) for r in recs]
+    for key in ABLATION_SCORES:
+        row[key], row[f"{key}_std"] = _mean_std([getattr(h, key) for h in heads])
     t = recs[0]["timing"]
     row["ms_end_to_end"] = (t.get("end_to_end_ms") or {}).get("median")
     row["ms_model_only"] = (t.get("model_only_ms") or {}).get("median")
@@ -223,18 +227,16 @@ def render_table(rows: list[dict[str, Any]], cfg: AblationConfig) -> str:
         "These are synthetic-benchmark results on a tiny CPU budget; they are not the paper's",
         "numbers and say little about the real LabGlass-IS data.",
         "",
-        "| Config | BF | slender BF | mAP50 | mAP50:95 | mIoU | mIoU (reference) | ms (e2e) "
+        f"| Config | {' | '.join(LABELS[k] for k in ABLATION_SCORES)} | ms (e2e) "
         "| ms (model) | Params (M) | GFLOPs | epochs done |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         hw = r.get("gflops_input")
         gf = f(r["gflops"], nd=2) + (f" @{hw[1]}x{hw[0]}" if hw and r["gflops"] else "")
+        scores = " | ".join(f(r[k], r[f"{k}_std"]) for k in ABLATION_SCORES)
         lines.append(
-            f"| {r['config']} | {f(r['bf'], r['bf_std'])} "
-            f"| {f(r['bf_slender'], r['bf_slender_std'])}"
-            f" | {f(r['map50'], r['map50_std'])} | {f(r['map'], r['map_std'])} "
-            f"| {f(r['miou'], r['miou_std'])} | {f(r['miou_reference'], r['miou_reference_std'])} "
+            f"| {r['config']} | {scores} "
             f"| {f(r['ms_end_to_end'])} | {f(r['ms_model_only'])} "
             f"| {f(None if r['params'] is None else r['params'] / 1e6, nd=2)} | {gf} "
             f"| {', '.join(str(e) for e in r['epochs_completed'] if e is not None) or '–'} |"

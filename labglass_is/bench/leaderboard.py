@@ -9,6 +9,7 @@ params), sorted by BF; every measured row states its hardware and the command th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,23 +18,22 @@ import yaml
 
 from ..atomic import write_text
 from ..errors import LabglassError
+from ..metrics.headline import LABELS, SCORE_KEYS, Headline
 from .records import LoadedRecord, load_records
 
 REPORTED_FILE = "reported_in_paper.yaml"
+#: Columns of the paper's rows besides the scores (which carry the headline names).
+REPORTED_EXTRA_COLUMNS = ("model", "note", "fps", "ms", "params_as_printed", "gflops")
 PLOT_FILE = "pareto.png"
 MISSING = "–"
 
 
 @dataclass
 class Row:
-    """One leaderboard row (scores x100; ``ms`` end-to-end median)."""
+    """One leaderboard row (``headline`` in percent; ``ms`` end-to-end median)."""
 
     name: str
-    bf: float | None
-    bf_slender: float | None
-    map50: float | None
-    map75: float | None
-    map: float | None
+    headline: Headline
     fps: float | None
     ms: float | None
     ms_iqr: float | None
@@ -44,6 +44,10 @@ class Row:
     command: str = ""
     source: str = ""
     note: str = ""
+
+
+#: The paper's Table I score columns, in its order.
+TABLE_SCORES = ("BF", "slender_BF", "mAP50", "mAP75", "mAP50_95")
 
 
 def _f(v: Any, nd: int = 1) -> str:
@@ -58,11 +62,7 @@ def row_from_record(rec: LoadedRecord) -> Row:
     params = d["model"].get("params")
     return Row(
         name=d["name"],
-        bf=h.get("bf"),
-        bf_slender=h.get("bf_slender"),
-        map50=h.get("map50"),
-        map75=h.get("map75"),
-        map=h.get("map"),
+        headline=Headline.from_dict(h),
         fps=None if not ms else 1000.0 / ms,
         ms=ms,
         ms_iqr=e2e.get("iqr"),
@@ -98,7 +98,16 @@ def load_reported(path: Path) -> dict[str, Any]:
                     "each row needs a 'model' name", path=path, record=f"{key}.rows[{i}]"
                 )
             for k, v in r.items():
-                if k not in ("model", "note") and v is not None and not isinstance(v, int | float):
+                if k not in SCORE_KEYS and k not in REPORTED_EXTRA_COLUMNS:
+                    raise LabglassError(
+                        f"unknown column {k!r} (scores use the headline names: "
+                        f"{', '.join(SCORE_KEYS)})",
+                        path=path,
+                        record=f"{key}.rows[{i}].{k}",
+                    )
+                if k in ("model", "note") or v is None:
+                    continue
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                     raise LabglassError(
                         f"{k} must be a number or null (as printed in the paper)",
                         path=path,
@@ -115,11 +124,7 @@ def reported_rows(doc: dict[str, Any]) -> list[Row]:
         out.append(
             Row(
                 name=r["model"],
-                bf=r.get("bf"),
-                bf_slender=r.get("bf_slender"),
-                map50=r.get("map50"),
-                map75=r.get("map75"),
-                map=r.get("map"),
+                headline=Headline.from_dict({k: r[k] for k in SCORE_KEYS if k in r}),
                 fps=r.get("fps"),
                 ms=ms,
                 ms_iqr=None,
@@ -134,24 +139,23 @@ def reported_rows(doc: dict[str, Any]) -> list[Row]:
 
 
 def _sort_key(r: Row) -> tuple[int, float]:
-    return (0 if r.bf is not None else 1, -(r.bf or 0.0))
+    bf = r.headline.BF
+    return (0 if bf is not None else 1, -(bf or 0.0))
 
 
 def _table(rows: list[Row], *, measured: bool) -> list[str]:
-    head = (
-        "| # | Model | BF | slender BF | mAP50 | mAP75 | mAP50:95 | FPS | ms | Params (M) "
-        "| GFLOPs | Hardware |"
-    )
+    scores = " | ".join(LABELS[k] for k in TABLE_SCORES)
+    head = f"| # | Model | {scores} | FPS | ms | Params (M) | GFLOPs | Hardware |"
     if not measured:
         head = head.replace("Params (M)", "Params (as printed)")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for i, r in enumerate(sorted(rows, key=_sort_key), 1):
         ms = _f(r.ms, 1) if r.ms_iqr is None or r.ms is None else f"{r.ms:.1f} ± {r.ms_iqr / 2:.1f}"
         name = r.name + ("" if measured else " *(reported in the paper)*")
+        cells = " | ".join(_f(getattr(r.headline, k)) for k in TABLE_SCORES)
         lines.append(
-            f"| {i} | {name} | {_f(r.bf)} | {_f(r.bf_slender)} | {_f(r.map50)} | {_f(r.map75)} | "
-            f"{_f(r.map)} | {_f(r.fps)} | {ms} | {_f(r.params_m, 2)} | {_f(r.gflops, 1)} "
-            f"| {r.hardware} |"
+            f"| {i} | {name} | {cells} | {_f(r.fps)} | {ms} | {_f(r.params_m, 2)} "
+            f"| {_f(r.gflops, 1)} | {r.hardware} |"
         )
     return lines
 
@@ -169,8 +173,8 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
 
 def render_pareto(measured: list[Row], reported: list[Row], out: Path) -> Path | None:
     """Accuracy (BF) against end-to-end latency; the reported points drawn apart, hollow."""
-    pts = [(r.ms, r.bf, r.name) for r in measured if r.ms and r.bf is not None]
-    rep = [(r.ms, r.bf, r.name) for r in reported if r.ms and r.bf is not None]
+    pts = [(r.ms, r.headline.BF, r.name) for r in measured if r.ms and r.headline.BF is not None]
+    rep = [(r.ms, r.headline.BF, r.name) for r in reported if r.ms and r.headline.BF is not None]
     if not pts and not rep:
         return None
     import matplotlib
@@ -251,7 +255,7 @@ def build_leaderboard(root: str | Path) -> LeaderboardBuild:
         "do not edit by hand. `labglass leaderboard verify leaderboard/` re-scores every stored",
         "prediction file and fails on any metric that differs from its record.",
         "",
-        "Metrics (DESIGN.md §4): BF = Σ F over matched pairs / (TP + ½FP + ½FN), boundary",
+        "Metrics (docs/metrics.md): BF = Σ F over matched pairs / (TP + ½FP + ½FN), boundary",
         "tolerance θ in pixels, matching one-to-one per class at mask IoU ≥ 0.5 above the stated",
         "score threshold; slender BF = the same on the slender categories; mAP = pycocotools",
         "segm. All ×100. FPS = 1000 / median end-to-end ms (batch 1: decode, preprocess, forward,",

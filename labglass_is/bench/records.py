@@ -1,7 +1,8 @@
 """Results records: one JSON file per model x hardware x split in ``leaderboard/results/``.
 
 A record is what ``labglass bench run`` writes and the leaderboard renders. It carries the
-headline numbers and the full metrics report, the timing, the model's metadata (framework,
+headline numbers (:class:`~labglass_is.metrics.headline.Headline`, under its names and in
+percent) and the full metrics report, the timing, the model's metadata (framework,
 version, parameter count, FLOPs, weights hash), the environment, hashes of the data, where the
 prediction file is (so ``labglass leaderboard verify`` can re-score it), and the command that
 reproduces it. Paths inside a record are relative to the record's own folder.
@@ -17,20 +18,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import LabglassError
+from ..metrics.headline import headline_problem
 
-SCHEMA = "labglass_is.bench.record/1"
-
-# Headline keys (x100 where a score) and the leaderboard column each fills.
-HEADLINE_KEYS: tuple[str, ...] = (
-    "bf",
-    "bf_slender",
-    "bf_matched",
-    "map50",
-    "map75",
-    "map",
-    "miou",
-    "miou_reference",
-)
+# /2: the headline carries the metrics' own names (Headline), where /1 had its own short names
+SCHEMA = "labglass_is.bench.record/2"
 
 _REQUIRED: dict[str, type | tuple[type, ...]] = {
     "schema": str,
@@ -70,13 +61,9 @@ def validate_record(doc: Any, path: str | Path) -> dict[str, Any]:
             )
     if doc["schema"] != SCHEMA:
         raise LabglassError(f"unknown schema {doc['schema']!r} (expected {SCHEMA})", path=path)
-    for key in HEADLINE_KEYS:
-        if key in doc["headline"] and not _num_or_none(doc["headline"][key]):
-            raise LabglassError(
-                f"headline {key} must be a finite number or null",
-                path=path,
-                record=f"headline.{key}",
-            )
+    problem = headline_problem(doc["headline"])
+    if problem is not None:
+        raise LabglassError(problem[1], path=path, record=f"headline.{problem[0]}")
     for part, keys in (("data", ("gt", "gt_sha256")), ("predictions", ("path", "sha256"))):
         for k in keys:
             if not isinstance(doc[part].get(k), str) or not doc[part][k]:

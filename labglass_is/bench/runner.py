@@ -24,12 +24,13 @@ from typing import Any
 import numpy as np
 
 from ..adapters import Adapter, load_adapter, sha256_file
-from ..adapters.baseline_config import BaselineConfig, load_baseline_config
-from ..adapters.registry import require_available, resolve
+from ..adapters.baseline_config import BaselineConfig
+from ..adapters.registry import load_baseline_config, require_available, resolve
 from ..atomic import write_json
 from ..dataset import Dataset
 from ..errors import LabglassError
 from ..io.coco import read_coco
+from ..metrics.results import drop_exact_duplicates
 from .records import SCHEMA, relative_to, validate_record
 
 PARTIAL_SUFFIX = ".partial.jsonl"
@@ -202,25 +203,6 @@ def predict_split(
     return entries, len(ds.images) - len(todo)
 
 
-def drop_exact_duplicates(entries: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], int]:
-    """Remove detections identical in image, category, mask and score (kept once).
-
-    The results validator refuses exact duplicates (they are almost always a writer's bug); a
-    model can still emit them (two anchors converging on the same box), and they carry nothing
-    but an extra false positive, so the runner keeps one and counts the rest in the record.
-    """
-    seen: set[tuple[Any, ...]] = set()
-    kept = []
-    for e in entries:
-        seg = e.get("segmentation") or {}
-        key = (e["image_id"], e["category_id"], str(seg.get("counts")), float(e["score"]))
-        if key in seen:
-            continue
-        seen.add(key)
-        kept.append(e)
-    return kept, len(entries) - len(kept)
-
-
 # ------------------------------------------------------------------------------- timing
 
 
@@ -330,21 +312,6 @@ def hardware_summary(env: Mapping[str, Any]) -> str:
     if load:
         text += f", load {load[0]:.1f} on {cpus} CPUs"  # timings under shared load say so
     return text
-
-
-def _headline(report_headline: Mapping[str, Any]) -> dict[str, Any]:
-    h = report_headline
-    return {
-        "bf": h.get("BF"),
-        "bf_slender": h.get("slender_BF"),
-        "bf_matched": h.get("BF_matched"),
-        "map50": h.get("mAP50"),
-        "map75": h.get("mAP75"),
-        "map": h.get("mAP50_95"),
-        "miou": h.get("mIoU"),
-        "miou_reference": h.get("mIoU_reference"),
-        "box_map": h.get("box_mAP50_95"),
-    }
 
 
 def metrics_for_record(report: Any) -> dict[str, Any]:
@@ -516,7 +483,7 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
             "slender": report.settings["slender_categories"],
             "iou_threshold": report.settings["iou_threshold"],
         },
-        "headline": _headline(report.headline()),
+        "headline": report.headline().to_dict(),
         "metrics": metrics_for_record(report),
         "timing": timing,
         "environment": env,

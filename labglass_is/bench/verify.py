@@ -14,7 +14,7 @@ from typing import Any
 
 from ..adapters import sha256_file
 from .records import LoadedRecord, load_records, numeric_leaves
-from .runner import _headline, metrics_for_record
+from .runner import metrics_for_record
 
 
 @dataclass
@@ -90,7 +90,7 @@ def verify_record(
         iou_threshold=float(ev.get("iou_threshold", 0.5)),
         slender=ev.get("slender"),
     )
-    headline, metrics = _headline(report.headline()), metrics_for_record(report)
+    headline, metrics = report.headline().to_dict(), metrics_for_record(report)
     p1, n1 = compare_numbers(d["headline"], headline, atol=atol, rtol=rtol, prefix="headline")
     p2, n2 = compare_numbers(d["metrics"], metrics, atol=atol, rtol=rtol, prefix="metrics")
     problems = p1 + p2

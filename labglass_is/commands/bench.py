@@ -6,13 +6,15 @@ import argparse
 import json
 from pathlib import Path
 
+from ._output import add_output_flags, save_report
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="score models on the benchmark (list adapters, run, ablation)")
     bsub = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
 
     ls = bsub.add_parser("list", help="the adapters, what each needs installed, and if it is")
-    ls.add_argument("--json", action="store_true", help="print as JSON")
+    add_output_flags(ls, what="adapter list")
     ls.set_defaults(func=_list)
 
     r = bsub.add_parser(
@@ -76,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="check paths, configs and frameworks without loading a model",
     )
-    r.add_argument("--progress", action="store_true", help="force the progress bar on")
+    r.add_argument("--quiet", action="store_true", help="no progress reporting")
     r.set_defaults(func=_run)
 
     a = bsub.add_parser(
@@ -138,6 +140,7 @@ def _list(args: argparse.Namespace) -> int:
                 "also_needs": s.external or None,
             }
         )
+    save_report(args, rows)
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
@@ -202,7 +205,7 @@ def _run(args: argparse.Namespace) -> int:
         copy_gt_to=args.store_gt,
         data_name=args.data_name,
         notes=args.note,
-        progress=True if args.progress else None,
+        progress=False if args.quiet else None,
     )
     rec = run_benchmark(run)
     h, t = rec["headline"], rec["timing"]
@@ -213,8 +216,8 @@ def _run(args: argparse.Namespace) -> int:
     e2e = (t.get("end_to_end_ms") or {}).get("median")
     mo = (t.get("model_only_ms") or {}).get("median")
     print(
-        f"{rec['name']}: BF {f(h['bf'])}  slender BF {f(h['bf_slender'])}  mAP50 {f(h['map50'])}  "
-        f"mAP75 {f(h['map75'])}  mAP50:95 {f(h['map'])}  mIoU {f(h['miou'])}"
+        f"{rec['name']}: BF {f(h['BF'])}  slender BF {f(h['slender_BF'])}  mAP50 {f(h['mAP50'])}  "
+        f"mAP75 {f(h['mAP75'])}  mAP50:95 {f(h['mAP50_95'])}  mIoU {f(h['mIoU'])}"
     )
     print(f"latency end-to-end {f(e2e)} ms, model-only {f(mo)} ms on {rec['hardware']}")
     print(f"wrote {args.out} and {rec['predictions']['path']}")

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..io.options import ReadOptions, WriteOptions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,28 +93,26 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..atomic import write_json
-    from ..convert import convert
+    from ..conversion import convert
+    from ..errors import LabglassError
+    from ..io.formats import detect_format, get_format
 
-    options = {
-        "label_attribute": args.label_attribute,
-        "mask_label": args.mask_label,
-        "min_area": args.min_area,
-        "connectivity": args.connectivity,
-        "rle_as": args.rle_as,
-        "embed_images": args.embed_images,
-    }
+    # the options to build depend on the formats, so settle them first
+    src_fmt = get_format(args.from_fmt or detect_format(args.src), need="read").name
+    dst_fmt = get_format(args.to_fmt, need="write").name
+    if args.images is not None and not args.images.is_dir():
+        raise LabglassError("images folder not found", path=args.images)
     report = convert(
         args.src,
         args.dst,
-        args.from_fmt,
-        args.to_fmt,
+        src_fmt,
+        dst_fmt,
         label_map=args.label_map,
         categories=args.categories,
         keep_categories=args.keep_categories,
         drop_unknown=args.drop_unknown,
-        images_dir=args.images,
-        link_images=args.link_images,
-        options=options,
+        read_options=_read_options(src_fmt, args),
+        write_options=_write_options(dst_fmt, args),
     )
     if args.report:
         write_json(args.report, report.to_dict())
@@ -121,3 +123,37 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             print(f"  report saved to {args.report}")
     return 0
+
+
+def _read_options(fmt: str, args: argparse.Namespace) -> ReadOptions | None:
+    """The source format's options from the flags that concern it (None: its defaults)."""
+    from ..io import options as o
+
+    if fmt == "coco":
+        return o.CocoReadOptions(images_dir=args.images)
+    if fmt == "cvat":
+        return o.CvatReadOptions(images_dir=args.images)
+    if fmt == "via":
+        return o.ViaReadOptions(images_dir=args.images, label_attribute=args.label_attribute)
+    if fmt == "mask_png":
+        return o.MaskPngReadOptions(
+            images_dir=args.images,
+            label=args.mask_label,
+            min_area=args.min_area,
+            connectivity=args.connectivity,
+        )
+    # LabelMe and YOLO-seg locate their images themselves
+    return None
+
+
+def _write_options(fmt: str, args: argparse.Namespace) -> WriteOptions | None:
+    """The target format's options from the flags that concern it (None: its defaults)."""
+    from ..io import options as o
+
+    if fmt == "labelme":
+        return o.LabelmeWriteOptions(
+            image_root=args.images, embed_images=args.embed_images, rle_as=args.rle_as
+        )
+    if fmt == "yolo_seg":
+        return o.YoloSegWriteOptions(image_root=args.images, link=args.link_images)
+    return None

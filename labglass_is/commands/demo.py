@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._output import add_output_flags, emit, show_progress
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -18,25 +20,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
     p.add_argument("--quick", action="store_true", help="a smaller run (under 2 minutes)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("--json", type=Path, help="also write the summary here")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    add_output_flags(p, what="summary", progress=True)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from ..atomic import write_json
     from ..demo import DemoConfig, run_demo
 
     cfg = replace(
         DemoConfig.for_mode(args.out, quick=args.quick, seed=args.seed),
-        progress=not args.no_progress,
+        progress=show_progress(args),
     )
     summary = run_demo(cfg)
-    print(summary.text())
-    if args.json:
-        write_json(args.json, summary.to_dict())
-    print(f"\nall outputs are under {cfg.out.resolve()}")
+    emit(args, summary.to_dict(), f"{summary.text()}\n\nall outputs are under {cfg.out.resolve()}")
     return 0

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ..errors import LabglassError
+from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_progress
 
 
 def register(sub) -> None:
@@ -36,24 +38,19 @@ def register(sub) -> None:
         default=None,
         help="comma-separated slender category names (default: the taxonomy's, by name)",
     )
-    p.add_argument("--json", dest="json_out", default=None, help="write the full record here")
     p.add_argument("--plots", default=None, help="write figures (PNG) into this folder")
     p.add_argument("--no-map", action="store_true", help="skip pycocotools mAP")
     p.add_argument(
         "--boundary-ap", action="store_true", help="add Boundary AP (Cheng et al.; slower)"
     )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: only when stderr is a terminal)",
-    )
+    add_output_flags(p, what="full record", progress=True)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..atomic import write_json
     from ..metrics.evaluate import evaluate
+
+    refuse_overwriting_inputs(args, [Path(args.gt), Path(args.pred)])
 
     slender = None if args.slender is None else args.slender.split(",")
     if not 0 < args.iou_threshold <= 1:
@@ -68,7 +65,8 @@ def _run(args: argparse.Namespace) -> int:
             slender=slender,
             compute_map=not args.no_map,
             boundary_ap=args.boundary_ap,
-            progress=args.progress,
+            # a bar on a terminal only; --quiet silences it
+            progress=None if show_progress(args) else False,
         )
     except ValueError as exc:
         raise LabglassError(str(exc)) from None
@@ -76,13 +74,11 @@ def _run(args: argparse.Namespace) -> int:
         if w["severity"] == "warning":
             where = f" ({w['image_id']})" if w.get("image_id") is not None else ""
             print(f"warning: {args.pred}{where}: {w['message']}", file=sys.stderr)
-    print(report.table())
-    if args.json_out:
-        write_json(args.json_out, report.to_dict())
-        print(f"full record: {args.json_out}")
+    text = report.table() + (f"\nfull record: {args.report}" if args.report else "")
+    emit(args, report.to_dict(), text)
     if args.plots:
         from ..metrics.plots import write_plots
 
         for path in write_plots(report, args.plots):
-            print(f"plot: {path}")
+            print(f"plot: {path}", file=sys.stderr if args.json else sys.stdout)
     return 0

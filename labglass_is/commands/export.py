@@ -6,11 +6,17 @@ import argparse
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export", help="export a checkpoint to ONNX (needs the onnx extra)")
+    p = sub.add_parser(
+        "export",
+        help="export a checkpoint to ONNX (needs the onnx extra)",
+        description="Export a checkpoint of `labglass train` to ONNX at a fixed input size with "
+        "a dynamic batch, then check that onnxruntime gives torch's outputs on a random input "
+        "(exit 1 on a mismatch).",
+    )
     p.add_argument("--weights", required=True, help="checkpoint (best.pt / last.pt)")
     p.add_argument("--out", required=True, help="ONNX file to write")
     p.add_argument("--imgsz", type=int, nargs="+", default=[640], help="H [W] (default 640)")
-    p.add_argument("--opset", type=int, default=17)
+    p.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
     p.add_argument("--no-check", action="store_true", help="skip the onnxruntime parity check")
     p.set_defaults(func=_run)
 

@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from ._output import add_output_flags, save_report
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -57,7 +59,7 @@ def register(sub) -> None:
     t.add_argument("--full", action="store_true", help="the full study set (more plans, noise)")
     t.add_argument("--no-studies", action="store_true", help="only the main table")
     t.add_argument("--no-plots", action="store_true")
-    t.add_argument("--json", action="store_true", help="print the JSON report to stdout")
+    add_output_flags(t)
     t.set_defaults(func=_table3)
 
     a = gsub.add_parser("avoid", help="simulated Table IV: online avoidance trials")
@@ -82,7 +84,7 @@ def register(sub) -> None:
     a.add_argument("--k-sigma", type=float, default=3.0, help="covariance margin in sigmas")
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--no-plots", action="store_true")
-    a.add_argument("--json", action="store_true", help="print the JSON summary to stdout")
+    add_output_flags(a)
     a.set_defaults(func=_avoid)
 
     p.set_defaults(func=lambda args: _help(p, args))
@@ -97,7 +99,7 @@ def _help(p: argparse.ArgumentParser, args) -> int:
 
 def _table3(args) -> int:
     from ..errors import LabglassError
-    from ..geometry.table3 import Setting, Table3Config, ViewPlan, run_table3
+    from ..studies.table3 import Setting, Table3Config, ViewPlan, run_table3
 
     if args.wrong_assoc > 0 and args.association != "oracle":
         raise LabglassError("--wrong-assoc needs --association oracle (the tracker makes its own)")
@@ -128,6 +130,7 @@ def _table3(args) -> int:
         progress=sys.stderr.isatty(),
     )
     report = run_table3(cfg)
+    save_report(args, report.to_dict())
     if args.json:
         json.dump(report.to_dict(), sys.stdout, indent=2, allow_nan=False)
         print()
@@ -141,7 +144,7 @@ def _table3(args) -> int:
 
 
 def _avoid(args) -> int:
-    from ..geometry.avoid import AvoidConfig, _json_safe, run_avoid
+    from ..studies.avoid import AvoidConfig, _json_safe, run_avoid
 
     levels = tuple(x.strip() for x in args.levels.split(",") if x.strip())
     cfg = AvoidConfig(
@@ -163,6 +166,7 @@ def _avoid(args) -> int:
         plots=not args.no_plots,
     )
     report = run_avoid(cfg, progress=sys.stderr.isatty())
+    save_report(args, _json_safe(report.summary))
     if args.json:
         json.dump(_json_safe(report.summary), sys.stdout, indent=2, allow_nan=False)
         print()

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._output import add_output_flags, save_report
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -20,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     v.add_argument("root", type=Path, nargs="?", default=Path("leaderboard"))
     v.add_argument("--atol", type=float, default=1e-9, help="absolute tolerance (default 1e-9)")
-    v.add_argument("--json", action="store_true", help="print the checks as JSON")
+    add_output_flags(v)
     v.add_argument(
         "--rescore",
         action="store_true",
@@ -48,6 +50,7 @@ def _verify(args: argparse.Namespace) -> int:
     checks = verify_leaderboard(args.root, atol=args.atol, rescore=args.rescore)
     if not checks:
         raise LabglassError("no records to verify", path=args.root)
+    save_report(args, [c.__dict__ for c in checks])
     if args.json:
         print(json.dumps([c.__dict__ for c in checks], indent=2))
     else:

@@ -6,17 +6,25 @@ import argparse
 
 
 def register(sub) -> None:
-    p = sub.add_parser("predict", help="predict instance masks with a trained checkpoint")
+    p = sub.add_parser(
+        "predict",
+        help="predict instance masks with a trained checkpoint",
+        description="Run a checkpoint of `labglass train` on every image of a folder (or the "
+        "images a COCO file names, with their ids) and write the instances as COCO results "
+        "JSON (RLE masks at native resolution), ready for `labglass eval`.",
+    )
     p.add_argument("--weights", required=True, help="checkpoint (best.pt / last.pt)")
     p.add_argument("--images", required=True, help="image folder")
     p.add_argument("--data", help="COCO JSON naming the images and their ids (else: all files)")
     p.add_argument("--out", required=True, help="COCO results JSON to write")
-    p.add_argument("--imgsz", type=int, default=640)
-    p.add_argument("--conf", type=float, default=0.25)
-    p.add_argument("--iou", type=float, default=0.45)
-    p.add_argument("--max-det", type=int, default=100)
-    p.add_argument("--batch", type=int, default=1)
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--imgsz", type=int, default=640, help="inference size, px (default 640)")
+    p.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
+    p.add_argument("--iou", type=float, default=0.45, help="NMS IoU threshold (default 0.45)")
+    p.add_argument(
+        "--max-det", type=int, default=100, help="detections kept per image (default 100)"
+    )
+    p.add_argument("--batch", type=int, default=1, help="images per forward pass (default 1)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")
     p.set_defaults(func=_run)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_progress
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -25,7 +27,13 @@ def register(sub) -> None:
     p.add_argument("--no-images", action="store_true", help="draw annotations without images")
     p.add_argument("--pred", type=Path, help="COCO results JSON (masks as RLE) to show and score")
     p.add_argument(
-        "--scene", type=Path, action="append", default=[], help="scene file (repeatable)"
+        "--scene",
+        type=Path,
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="SCENE",
+        help="scene file(s) of `labglass synth` (several after one flag, or the flag repeated)",
     )
     p.add_argument(
         "--geometry",
@@ -62,31 +70,31 @@ def register(sub) -> None:
         default="contour",
         help="edge-target recipe to draw (default contour)",
     )
-    p.add_argument("--json", type=Path, help="also write the QA report as JSON")
     p.add_argument(
         "--verify", action="store_true", help="read the written recordings back with Rerun"
     )
     p.add_argument("--spawn", action="store_true", help="open the recording in the Rerun viewer")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_output_flags(p, what="QA report", progress=True)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..atomic import write_json
     from ..errors import LabglassError
     from ..io.coco import read_coco
     from ..qa import build_qa_recording, spawn_viewer
 
+    inputs = [args.dataset, args.pred, args.manifest, args.findings, *args.scene]
+    refuse_overwriting_inputs(args, inputs)
+    if args.out.resolve() in {Path(p).resolve() for p in inputs if p is not None}:
+        raise LabglassError("--out would overwrite an input file", path=args.out)
     ds = read_coco(args.dataset)
     images = None if args.no_images else (args.images or args.dataset.parent)
     findings = args.findings
     if args.validate:
         if findings is not None:
             raise LabglassError("give --findings or --validate, not both")
-        try:
-            from ..validate import validate_dataset
-        except ImportError:
-            raise LabglassError("dataset validation is not available in this install") from None
+        from ..validate import validate_dataset
+
         findings = validate_dataset(ds, images)
     estimates = {}
     for item in args.geometry:
@@ -108,16 +116,14 @@ def _run(args: argparse.Namespace) -> int:
         score_threshold=args.score_threshold,
         bf_tolerance=args.bf_tolerance,
         edge_kind=args.edge_label,
-        progress=not args.no_progress,
+        progress=show_progress(args),
     )
-    print(report.summary())
+    lines = [report.summary()]
     if args.verify:
         from ..qa.readback import verify_recordings
 
-        for line in verify_recordings(report.paths):
-            print(line)
-    if args.json:
-        write_json(args.json, report.to_dict())
+        lines += verify_recordings(report.paths)
+    emit(args, report.to_dict(), "\n".join(lines))
     if args.spawn:
         spawn_viewer(report.paths)
     return 0

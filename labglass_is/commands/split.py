@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import LabglassError
+from ._output import add_output_flags, save_report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -63,74 +64,49 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="audit the train/val/test.json in SPLITDIR instead of splitting",
     )
     p.add_argument("--no-audit", action="store_true", help="skip the audit after splitting")
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_output_flags(p)
     p.set_defaults(func=_run)
 
 
-def _images_root(
-    explicit: Path | None, default: Path, sample: str | None
-) -> tuple[Path | None, str]:
-    """The root for the pHash audit, or None (with the reason) when images are not there."""
-    if explicit is not None:
-        if not explicit.is_dir():
-            raise LabglassError("image folder not found", path=explicit)
-        return explicit, ""
-    if sample is None or (default / sample).is_file():
-        return default, ""
-    return None, (
-        f"images not found under {default} (first: {sample}); perceptual-hash audit "
-        "skipped, pass --images"
-    )
-
-
-def _read_dataset(path: Path):  # -> Dataset (imported lazily)
-    """A COCO file, or the manifest of `labglass frames` (its folder or manifest.jsonl): frames
-    not annotated yet are split by group with balanced image counts."""
-    from ..frames import MANIFEST_NAME, dataset_from_manifest, read_manifest
-    from ..io.coco import read_coco
-
-    if path.is_dir() and (path / MANIFEST_NAME).is_file():
-        path = path / MANIFEST_NAME
-    if path.suffix == ".jsonl":
-        return dataset_from_manifest(read_manifest(path))
-    return read_coco(path)
-
-
 def _run(args: argparse.Namespace) -> int:
-    from ..splits import audit_leaks, read_splits, split_dataset, summarise_leaks, write_split
+    from ..splits import (
+        audit_images_root,
+        audit_leaks,
+        read_split_source,
+        read_splits,
+        split_and_audit,
+        summarise_leaks,
+    )
 
     if args.audit is not None:
         splits = read_splits(args.audit)
         sample = next((im.file_name for s in splits.values() for im in s.images), None)
-        root, note = _images_root(args.images, args.audit, sample)
+        root, note = audit_images_root(args.images, args.audit, sample)
         leaks = audit_leaks(splits, root, args.threshold, group_by=args.group_by)
         if note:
             print(f"labglass split: warning: {note}", file=sys.stderr)
+        save_report(args, [leak.__dict__ for leak in leaks])
         _print_leaks(leaks, args.json)
         print(summarise_leaks(leaks))
         return 1 if leaks else 0
 
     if args.dataset is None or args.out is None:
         raise LabglassError("give DATASET and --out to split, or --audit SPLITDIR")
-    ds = _read_dataset(args.dataset)
-    group_by = args.group_by or "video"
-    result = split_dataset(ds, ratios=args.ratios, group_by=group_by, seed=args.seed)
-    leaks = []
-    if not args.no_audit:
-        sample = ds.images[0].file_name if ds.images else None
-        default_root = args.dataset if args.dataset.is_dir() else args.dataset.parent
-        root, note = _images_root(args.images, default_root, sample)
-        leaks = audit_leaks(result.splits, root, args.threshold, group_by=group_by)
-        result.report.leaks = leaks
-        result.report.audit = {
-            "threshold_bits": args.threshold,
-            "images_root": None if root is None else str(root),
-            "summary": summarise_leaks(leaks) + (f" ({note})" if note else ""),
-        }
-        if note:
-            print(f"labglass split: warning: {note}", file=sys.stderr)
-    paths = write_split(result, args.out)
-    rep = result.report
+    run = split_and_audit(
+        read_split_source(args.dataset),
+        args.out,
+        ratios=args.ratios,
+        group_by=args.group_by or "video",
+        seed=args.seed,
+        images=args.images,
+        default_images=args.dataset if args.dataset.is_dir() else args.dataset.parent,
+        threshold=args.threshold,
+        audit=not args.no_audit,
+    )
+    for note in run.warnings:
+        print(f"labglass split: warning: {note}", file=sys.stderr)
+    rep = run.result.report
+    save_report(args, rep.to_dict())
     if args.json:
         print(json.dumps(rep.to_dict(), indent=2))
     else:
@@ -145,11 +121,11 @@ def _run(args: argparse.Namespace) -> int:
         )
         for w in rep.warnings:
             print(f"labglass split: warning: {w}", file=sys.stderr)
-        print(f"report: {paths['report_md']}")
-    if not args.no_audit:
-        _print_leaks(leaks, False)
-        print(f"leak audit: {summarise_leaks(leaks)}")
-    return 1 if leaks else 0
+        print(f"report: {run.paths['report_md']}")
+    if run.audited:
+        _print_leaks(run.leaks, False)
+        print(f"leak audit: {summarise_leaks(run.leaks)}")
+    return 1 if run.leaks else 0
 
 
 def _print_leaks(leaks: list, as_json: bool) -> None:

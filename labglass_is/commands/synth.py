@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from ._output import add_output_flags, save_report, show_progress
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -35,18 +37,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     r.add_argument("--image-ext", choices=(".jpg", ".png"), default=".jpg")
     r.add_argument("--max-objects", type=int, default=5, help="scene i has 1 + i %% N objects")
-    r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--json", action="store_true", help="print a JSON report")
+    add_output_flags(r, progress=True)
     r.set_defaults(func=_render)
 
     m = ss.add_parser("meshes", help="list (and export) the category meshes")
     m.add_argument("--out", type=Path, help="write <category>.ply files here")
-    m.add_argument("--json", action="store_true", help="print a JSON report")
+    add_output_flags(m)
     m.set_defaults(func=_meshes)
 
     s = ss.add_parser("scene", help="validate and summarise a scene file")
     s.add_argument("path", type=Path)
-    s.add_argument("--json", action="store_true", help="print a JSON report")
+    add_output_flags(s)
     s.set_defaults(func=_scene)
 
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -62,7 +63,7 @@ def _render(args: argparse.Namespace) -> int:
         seed=args.seed,
         fmt=args.fmt,
         video=args.video,
-        progress=not args.no_progress and sys.stderr.isatty(),
+        progress=show_progress(args) and sys.stderr.isatty(),
         trajectory=args.trajectory,
         image_ext=args.image_ext,
         max_objects=args.max_objects,
@@ -78,6 +79,7 @@ def _render(args: argparse.Namespace) -> int:
         "contact_sheet": str(paths.contact_sheet),
         "counts": paths.counts,
     }
+    save_report(args, report)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -112,6 +114,7 @@ def _meshes(args: argparse.Namespace) -> int:
         if args.out is not None:
             row["file"] = str(export_mesh(mesh, args.out / f"{name}.ply"))
         rows.append(row)
+    save_report(args, rows)
     if args.json:
         print(json.dumps(rows, indent=2))
     else:
@@ -142,6 +145,7 @@ def _scene(args: argparse.Namespace) -> int:
             for o in rec.objects
         ],
     }
+    save_report(args, report)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

@@ -6,9 +6,17 @@ import argparse
 import json
 import os
 
+from ._output import add_output_flags, save_report
+
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train an edge-aware YOLOv5-Seg model on COCO data")
+    p = sub.add_parser(
+        "train",
+        help="train an edge-aware YOLOv5-Seg model on COCO data",
+        description="Train one configuration of the edge-aware model (docs/model.md) on COCO "
+        "annotations, validating with the benchmark's metrics; writes last.pt, best.pt, "
+        "results.csv and summary.json into the run folder. --resume continues a run exactly.",
+    )
     p.add_argument("--model", default="full", help="baseline, simam, p2, p2-edge, full, full-lite")
     p.add_argument("--size", default="s", choices=["n", "s", "m"], help="width/depth (default s)")
     p.add_argument("--data", help="training annotations (COCO JSON)")
@@ -34,7 +42,7 @@ def register(sub) -> None:
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--json", action="store_true", help="print the run summary as JSON")
+    add_output_flags(p)
     p.set_defaults(func=_run)
 
 
@@ -83,6 +91,7 @@ def _run(args: argparse.Namespace) -> int:
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun only rank 0 reports
     summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+    save_report(args, summary)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._output import add_output_flags, emit, refuse_overwriting_inputs
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -36,24 +38,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="check image headers only, do not decode pixels (faster)",
     )
     p.add_argument(
-        "--json", dest="json_out", type=Path, help="write all findings as JSON to this file"
-    )
-    p.add_argument(
         "--max-lines",
         type=int,
         default=200,
-        help="print at most this many findings (all go to --json)",
+        help="print at most this many findings (all go to --json / --report)",
     )
+    add_output_flags(p, what="summary and every finding")
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..atomic import write_json
     from ..errors import LabglassError
     from ..validate import ERROR, summarize, validate_path
 
     if not 0.0 <= args.overlap_threshold <= 1.0:
         raise LabglassError(f"--overlap-threshold must be in [0, 1], got {args.overlap_threshold}")
+    refuse_overwriting_inputs(args, [args.dataset])
     ds, findings = validate_path(
         args.dataset,
         fmt=args.fmt,
@@ -62,24 +62,22 @@ def _run(args: argparse.Namespace) -> int:
         check_pixels=not args.no_decode,
     )
     findings = sorted(findings, key=lambda f: f.severity != ERROR)
-    for f in findings[: args.max_lines]:
-        print(f.one_line())
-    if len(findings) > args.max_lines:
-        print(f"... {len(findings) - args.max_lines} more (see --json)")
     summary = summarize(findings)
     n_img = 0 if ds is None else len(ds.images)
     n_inst = 0 if ds is None else ds.num_instances
-    print(
+    lines = [f.one_line() for f in findings[: args.max_lines]]
+    if len(findings) > args.max_lines:
+        lines.append(f"... {len(findings) - args.max_lines} more (see --report)")
+    lines.append(
         f"validated {args.dataset}: {n_img} images, {n_inst} instances: "
         f"{summary['errors']} error(s), {summary['warnings']} warning(s)"
     )
-    if args.json_out:
-        write_json(
-            args.json_out,
-            {
-                "dataset": str(args.dataset),
-                "summary": summary,
-                "findings": [f.to_dict() for f in findings],
-            },
-        )
+    record = {
+        "dataset": str(args.dataset),
+        "images": n_img,
+        "instances": n_inst,
+        "summary": summary,
+        "findings": [f.to_dict() for f in findings],
+    }
+    emit(args, record, "\n".join(lines))
     return 1 if summary["errors"] else 0

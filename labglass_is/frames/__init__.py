@@ -4,23 +4,34 @@ Public API: :func:`extract_frames`, :class:`FrameFilterConfig`, :class:`Extracti
 :func:`read_manifest`, :class:`ManifestEntry`, :func:`process_video` (one video, no state).
 """
 
-from .config import FrameFilterConfig
-from .extract import ExtractionReport, assign_video_ids, extract_frames
-from .manifest import MANIFEST_NAME, ManifestEntry, read_manifest, write_manifest
-from .to_dataset import dataset_from_manifest
-from .video import DROP_REASONS, VideoReport, process_video
+from __future__ import annotations
 
-__all__ = [
-    "DROP_REASONS",
-    "MANIFEST_NAME",
-    "ExtractionReport",
-    "FrameFilterConfig",
-    "ManifestEntry",
-    "VideoReport",
-    "assign_video_ids",
-    "dataset_from_manifest",
-    "extract_frames",
-    "process_video",
-    "read_manifest",
-    "write_manifest",
-]
+import importlib
+from typing import Any
+
+# Names resolve on first use, so that importing ``labglass_is.frames.config`` (which the command
+# line does to build its options) does not load OpenCV.
+_EXPORTS = {
+    "DROP_REASONS": "video",
+    "MANIFEST_NAME": "manifest",
+    "ExtractionReport": "extract",
+    "FrameFilterConfig": "config",
+    "ManifestEntry": "manifest",
+    "VideoReport": "video",
+    "assign_video_ids": "extract",
+    "dataset_from_manifest": "to_dataset",
+    "extract_frames": "extract",
+    "process_video": "video",
+    "read_manifest": "manifest",
+    "write_manifest": "manifest",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value
+    return value

@@ -4,13 +4,22 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 from ..errors import LabglassError
 
 GateKind = Literal["block", "phash", "off"]
 IMAGE_FORMATS = ("jpg", "png", "webp")
+
+
+def _setting(
+    default: Any, flag: str, group: str, help: str, *, choices: tuple[str, ...] | None = None
+) -> Any:
+    """A settings field with the metadata a command line needs (see ``settings_flags``)."""
+    return field(
+        default=default, metadata={"flag": flag, "group": group, "help": help, "choices": choices}
+    )
 
 
 @dataclass(frozen=True)
@@ -49,26 +58,70 @@ class FrameFilterConfig:
     ``jpeg_quality`` (``webp`` uses it too; png is lossless).
     """
 
-    stride: int = 1
-    start_s: float = 0.0
-    end_s: float | None = None
-    min_interval_s: float = 0.2
-    min_sharpness: float = 0.0
-    relative_sharpness: float = 0.5
-    sharpness_window_s: float = 1.0
-    gate: GateKind = "block"
-    gate_hi: float = 64.0
-    gate_lo: float = 10.0
-    gate_frac: float = 0.2
-    gate_hamming: int = 6
-    dup_hamming: int = 8
-    dup_ssim: float = 0.9
-    ssim_width: int = 128
-    cluster_hamming: int = 8
-    analysis_width: int = 320
-    image_format: str = "jpg"
-    jpeg_quality: int = 95
-    name_template: str = "{video_id}_{frame:06d}.{ext}"
+    # Each setting carries its command-line flag and help text, so `labglass frames` builds its
+    # options from this class and a new setting cannot be forgotten there.
+    stride: int = _setting(1, "--stride", "decoding", "consider every Nth frame")
+    start_s: float = _setting(0.0, "--start", "decoding", "start time, s")
+    end_s: float | None = _setting(None, "--end", "decoding", "end time, s (default: the end)")
+    min_interval_s: float = _setting(
+        0.2, "--min-interval", "filters", "seconds between kept frames of a video"
+    )
+    min_sharpness: float = _setting(
+        0.0, "--min-sharpness", "filters", "absolute variance-of-Laplacian floor (0 = off)"
+    )
+    relative_sharpness: float = _setting(
+        0.5,
+        "--relative-sharpness",
+        "filters",
+        "drop frames below this times the recent median sharpness (0 = off)",
+    )
+    sharpness_window_s: float = _setting(
+        1.0, "--sharpness-window", "filters", "seconds of history for that median"
+    )
+    gate: GateKind = _setting(
+        "block",
+        "--gate",
+        "filters",
+        "temporal gate against the last kept frame",
+        choices=("block", "phash", "off"),
+    )
+    gate_hi: float = _setting(
+        64.0, "--gate-hi", "filters", "block gate: any tile above this differs (ffmpeg: 12)"
+    )
+    gate_lo: float = _setting(
+        10.0, "--gate-lo", "filters", "block gate: tile change threshold (ffmpeg: 5)"
+    )
+    gate_frac: float = _setting(
+        0.2, "--gate-frac", "filters", "block gate: changed-tile fraction (ffmpeg: 0.33)"
+    )
+    gate_hamming: int = _setting(
+        6, "--gate-hamming", "filters", "phash gate: similar within N bits"
+    )
+    dup_hamming: int = _setting(
+        8, "--dup-hamming", "filters", "global pass: pHash candidate distance in bits"
+    )
+    dup_ssim: float = _setting(
+        0.9, "--dup-ssim", "filters", "global pass: SSIM that confirms a duplicate"
+    )
+    ssim_width: int = _setting(
+        128, "--ssim-width", "filters", "global pass: thumbnail width for SSIM, px"
+    )
+    cluster_hamming: int = _setting(
+        8, "--cluster-hamming", "filters", "cluster link distance in pHash bits"
+    )
+    analysis_width: int = _setting(
+        320, "--analysis-width", "filters", "width the measures are taken at, px"
+    )
+    image_format: str = _setting(
+        "jpg", "--format", "output", "image format of kept frames", choices=IMAGE_FORMATS
+    )
+    jpeg_quality: int = _setting(95, "--quality", "output", "jpg/webp quality (1-100)")
+    name_template: str = _setting(
+        "{video_id}_{frame:06d}.{ext}",
+        "--name-template",
+        "output",
+        "file name of a kept frame; fields {video_id}, {frame}, {ext}",
+    )
 
     def __post_init__(self) -> None:
         def bad(field: str, why: str) -> LabglassError:
@@ -133,3 +186,37 @@ class FrameFilterConfig:
         """Stable digest of every setting; a resumed run must use the same one."""
         text = json.dumps(self.to_dict(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class SettingFlag:
+    """How one setting appears on a command line."""
+
+    field: str
+    flag: str
+    group: str
+    help: str
+    default: Any
+    type: type
+    choices: tuple[str, ...] | None
+
+
+def settings_flags() -> list[SettingFlag]:
+    """Every setting of :class:`FrameFilterConfig` as a command-line flag, in declaration order."""
+    kinds = {"int": int, "float": float, "str": str, "GateKind": str}
+    out = []
+    for f in fields(FrameFilterConfig):
+        meta = f.metadata
+        base = str(f.type).split("|")[0].strip()
+        out.append(
+            SettingFlag(
+                field=f.name,
+                flag=meta["flag"],
+                group=meta["group"],
+                help=meta["help"],
+                default=f.default,
+                type=kinds[base],
+                choices=meta["choices"],
+            )
+        )
+    return out

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import imagehash
 from . import analysis
 
 _CHUNK = 1024
@@ -21,7 +22,7 @@ def pairs_within(hashes: np.ndarray, threshold: int) -> list[tuple[int, int, int
     h = np.ascontiguousarray(hashes, dtype=np.uint64)
     out: list[tuple[int, int, int]] = []
     for start in range(0, len(h), _CHUNK):
-        block = analysis.hamming_matrix(h[start : start + _CHUNK], h)
+        block = imagehash.hamming_matrix(h[start : start + _CHUNK], h)
         rows, cols = np.nonzero(block <= threshold)
         for r, c in zip(rows.tolist(), cols.tolist()):
             i = start + r

@@ -19,6 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .. import imagehash
 from ..atomic import write_bytes
 from . import analysis
 from .config import FrameFilterConfig
@@ -60,13 +61,13 @@ class Candidate:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        d["hash"] = analysis.hash_hex(self.hash)
+        d["hash"] = imagehash.hash_hex(self.hash)
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Candidate:
         d = dict(d)
-        d["hash"] = analysis.hash_from_hex(d["hash"])
+        d["hash"] = imagehash.hash_from_hex(d["hash"])
         return cls(**d)
 
 
@@ -257,7 +258,7 @@ def _decode_and_filter(
                 break
             continue
         decode_errors_in_row = 0
-        gray = analysis.analysis_image(frame, config.analysis_width)
+        gray = imagehash.analysis_image(frame, config.analysis_width)
         h: int | None = None  # the pHash costs as much as the block gate: only when needed
         gate_score: float | None = None
         if last_kept_gray is not None and last_kept_gray.shape != gray.shape:
@@ -270,8 +271,8 @@ def _decode_and_filter(
                     diffs, config.gate_hi, config.gate_lo, config.gate_frac
                 )
             else:
-                h = analysis.phash(gray)
-                gate_score = float(analysis.hamming(h, last_kept_hash))
+                h = imagehash.phash(gray)
+                gate_score = float(imagehash.hamming(h, last_kept_hash))
                 similar = gate_score <= config.gate_hamming
             if similar:
                 drop("temporal")
@@ -296,7 +297,7 @@ def _decode_and_filter(
         recent_sharpness.append((t, sharp))
         last_sample_t = t
         if h is None:
-            h = analysis.phash(gray)
+            h = imagehash.phash(gray)
         name = config.file_name(report.video_id, index)
         if write_images:
             # temp file + rename, no fsync per frame (it cost as much as the filters together);

@@ -1,8 +1,7 @@
-"""Cameras, poses, centroids, triangulation, tracking and safety volumes (DESIGN.md §5).
+"""Cameras, poses, centroids, triangulation, tracking and safety volumes (docs/geometry.md).
 
-The light, dependency-free core is re-exported here; the suite (``table3``), the avoidance
-simulation (``avoid``) and ``plots`` are imported from their modules (they need the synthetic
-scenes and matplotlib).
+The geometry core, re-exported here. The studies built on it with the synthetic scenes (the
+Table III suite, the avoidance simulation and their plots) are in :mod:`labglass_is.studies`.
 """
 
 from .camera import (

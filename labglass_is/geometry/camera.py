@@ -213,7 +213,8 @@ def project_points(
 # opencv      x right, y down,  z forward (also ROS ``*_optical_frame``, COLMAP, this project)
 # opengl      x right, y up,    z backward (also nerfstudio / NeRF ``transform_matrix``, Blender)
 # ros_body    x forward, y left, z up (ROS REP-103 body frame, e.g. RealSense ``camera_link`` and
-#             ``camera_color_frame``; the authors' client reads this frame by mistake, spec §5)
+#             ``camera_color_frame``; the authors' client reads this frame by mistake,
+#             docs/authors_code.md §5)
 #
 # Each matrix below is R_opencv_conv: its columns are the convention's axes written in OpenCV
 # camera coordinates, so T_base_conv = T_base_opencv @ R_opencv_conv.

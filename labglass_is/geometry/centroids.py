@@ -1,5 +1,5 @@
 """2D points that stand for an object in one image: the mask centroid (the paper) and the
-bounding-box centre (the authors' robot code, spec §5).
+bounding-box centre (the authors' robot code, docs/authors_code.md §5).
 
 Pixel coordinates follow the OpenCV / intrinsics convention: the centre of pixel (row r,
 column c) is at (u, v) = (c, r), so a centroid can go straight into ``K^-1 [u v 1]``.
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import LabglassError
+from ..masks import mask_pixel_bounds
 
 
 def _as_mask(mask: np.ndarray) -> np.ndarray:
@@ -51,13 +52,12 @@ def mask_centroids(masks: np.ndarray) -> np.ndarray:
 
 def mask_box(mask: np.ndarray) -> np.ndarray:
     """[x1, y1, x2, y2] from the min/max of the mask's pixel indices (inclusive), as the
-    authors' server computes its boxes."""
-    m = _as_mask(mask)
-    rows = np.nonzero(m.any(axis=1))[0]
-    cols = np.nonzero(m.any(axis=0))[0]
-    if rows.size == 0:
+    authors' server computes its boxes (:func:`labglass_is.masks.mask_pixel_bounds`); raises
+    on an empty mask."""
+    bounds = mask_pixel_bounds(_as_mask(mask))
+    if bounds is None:
         raise LabglassError("mask is empty: it has no box")
-    return np.array([cols[0], rows[0], cols[-1], rows[-1]], dtype=np.float64)
+    return np.array(bounds, dtype=np.float64)
 
 
 def box_centre(box_xyxy: np.ndarray) -> np.ndarray:

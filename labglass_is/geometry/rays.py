@@ -1,4 +1,4 @@
-"""Back-projection of pixels to rays in the base frame (DESIGN.md §5).
+"""Back-projection of pixels to rays in the base frame (docs/geometry.md, Definitions).
 
 d = R · normalize(K⁻¹ [u v 1]ᵀ) from the camera centre C = t, where (R, t) is ``T_base_cam``
 in the OpenCV convention. Pixels are undistorted first when distortion coefficients are given.

@@ -1,4 +1,4 @@
-"""Safety volumes: conservative axis-aligned boxes around triangulated objects (DESIGN.md §5).
+"""Safety volumes: conservative axis-aligned boxes around triangulated objects (docs/geometry.md).
 
 A box is centred at the estimate p̂, sized per category (taxonomy ``safety_box``, z up) and
 grown on each side by ``k_sigma`` standard deviations of p̂ along that axis (from the
@@ -20,7 +20,8 @@ from ..atomic import atomic_path, write_text
 from ..errors import LabglassError
 from ..taxonomy import Taxonomy, default_taxonomy
 
-#: The authors' robot code adds one fixed 10 x 10 x 20 cm box for every object (spec §5).
+#: The authors' robot code adds one fixed 10 x 10 x 20 cm box for every object
+#: (docs/authors_code.md §5).
 AUTHORS_BOX_SIZE = (0.1, 0.1, 0.2)
 
 
@@ -122,7 +123,8 @@ def safety_box(
 
 
 def unique_ids(boxes: Iterable[SafetyBox]) -> None:
-    """Raise if two boxes share an id (the authors' time-stamped names collide, spec §5)."""
+    """Raise if two boxes share an id (the authors' time-stamped names collide,
+    docs/authors_code.md §5)."""
     seen: set[str] = set()
     for b in boxes:
         if b.id in seen:

@@ -1,4 +1,4 @@
-"""The multi-view tracker of the paper's Algorithm 1 (DESIGN.md §5, spec §5).
+"""The multi-view tracker of the paper's Algorithm 1 (docs/geometry.md, docs/authors_code.md §5).
 
 Per frame: detections are taken greedily by descending confidence; each takes the best
 still-unmatched track whose last mask has IoU > ``iou_threshold`` with it (optionally only

@@ -1,4 +1,4 @@
-"""Multi-ray least-squares triangulation, batched over many tracks (DESIGN.md §5).
+"""Multi-ray least-squares triangulation, batched over many tracks (docs/geometry.md).
 
 For rays (C_i, d_i) with unit d_i and weights w_i, the point minimising
 Σ w_i ‖(I − d_i d_iᵀ)(p − C_i)‖² solves the 3x3 normal equations

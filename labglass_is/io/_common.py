@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .. import masks
-from ..dataset import Dataset, Image
+from ..dataset import Image
 from ..errors import LabglassError
 from ..label_map import IGNORE_ALL_ID, IGNORE_LABEL
 
@@ -166,32 +166,12 @@ def decode_image_bytes(data: bytes, path: Path, rec: str) -> np.ndarray:
         ) from None
 
 
-def image_bytes(img: Image) -> bytes | None:
-    """Embedded image bytes carried from the source (LabelMe ``imageData``), if any."""
-    return getattr(img, "_image_bytes", None)
-
-
-def set_image_bytes(img: Image, data: bytes | None) -> None:
-    if data is not None:
-        img._image_bytes = data  # type: ignore[attr-defined]
-
-
-def set_source_image(img: Image, path: Path | None) -> None:
-    """Remember where the reader found the image file (used when a writer copies images)."""
-    if path is not None:
-        img._source_image = Path(path)  # type: ignore[attr-defined]
-
-
 def image_source(img: Image, image_root: Path | None) -> Path | None:
     """The image file to copy: ``image_root/file_name`` if a root is given, else where the
     reader found it, else None."""
     if image_root is not None:
         return Path(image_root) / img.file_name
-    return getattr(img, "_source_image", None)
-
-
-def category_names(ds: Dataset) -> dict[int, str]:
-    return {c.id: c.name for c in ds.taxonomy}
+    return img.source_image
 
 
 def source_category(

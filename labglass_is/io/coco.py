@@ -1,8 +1,17 @@
-"""COCO instances JSON <-> the canonical dataset (the pivot format)."""
+"""COCO instances JSON <-> the canonical dataset (the pivot format).
+
+This module is the one reader of COCO ground-truth files: conversion, validation, training, the
+benchmark and the evaluator all start from the :class:`~labglass_is.dataset.Dataset` it builds.
+Reading is fast on what COCO files hold in bulk: compressed RLE strings are kept as they are and
+checked by a vectorised decode of their run lengths (which also refuses runs that do not cover
+the image, on which pycocotools would write past its buffer), and polygon parts are checked per
+part with numpy rather than per number (traced contours have one vertex per boundary pixel).
+"""
 
 from __future__ import annotations
 
 import json
+import math
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -17,6 +26,8 @@ from ..taxonomy import Taxonomy
 
 
 def _num(v: Any, path: Path, rec: str, what: str) -> float:
+    if type(v) is float or type(v) is int:  # the common case, without isinstance's generality
+        return float(v)
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise LabglassError(
             f"{what} must be a number, got {type(v).__name__}", path=path, record=rec
@@ -24,57 +35,143 @@ def _num(v: Any, path: Path, rec: str, what: str) -> float:
     return float(v)
 
 
+def _int(v: Any, path: Path, rec: str, what: str) -> int:
+    if type(v) is int:
+        return v
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or not math.isfinite(v)
+        or float(v) != int(v)
+    ):
+        raise LabglassError(f"{what} must be an integer, got {v!r}", path=path, record=rec)
+    return int(v)
+
+
 def _bbox(v: Any, path: Path, rec: str) -> list[float] | None:
     if v is None:
         return None
     if not isinstance(v, list) or len(v) != 4:
         raise LabglassError("bbox must be [x, y, w, h]", path=path, record=rec)
+    if all(type(x) is float or type(x) is int for x in v):
+        return [float(x) for x in v]
     return [_num(x, path, rec, "bbox value") for x in v]
+
+
+def rle_run_lengths(counts: str) -> np.ndarray:
+    """Decode COCO's compressed RLE string into run lengths (pycocotools ``rleFrString``).
+
+    Raises ValueError on characters outside the alphabet or a truncated last value.
+    """
+    raw = np.frombuffer(counts.encode("ascii"), dtype=np.uint8).astype(np.int64) - 48
+    if raw.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if raw.min() < 0 or raw.max() > 63:
+        raise ValueError("character outside the RLE alphabet")
+    more = (raw & 0x20) != 0
+    if more[-1]:
+        raise ValueError("truncated last run")
+    ends = np.flatnonzero(~more)
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    lengths = ends - starts + 1
+    if lengths.max() > 12:
+        raise ValueError("run value too long")
+    within = np.arange(raw.size) - np.repeat(starts, lengths)
+    vals = np.add.reduceat((raw & 0x1F) << (5 * within), starts)
+    negative = (raw[ends] & 0x10) != 0
+    vals = np.where(negative, vals - (np.int64(1) << (5 * lengths)), vals)
+    # entries from index 3 on are deltas against the entry two before
+    out = vals.copy()
+    if out.size > 3:
+        odd = out[1::2]
+        out[1::2] = np.cumsum(odd)
+        even_tail = out[2::2]
+        out[2::2] = np.cumsum(even_tail)
+    return out
+
+
+def rle_counts_problem(counts: str, h: int, w: int) -> str | None:
+    """Why a compressed RLE string is not a valid ``h`` x ``w`` mask, or None when it is."""
+    try:
+        runs = rle_run_lengths(counts)
+    except (ValueError, UnicodeEncodeError) as exc:
+        return f"undecodable RLE counts ({exc})"
+    if runs.size and runs.min() < 0:
+        return "undecodable RLE counts (negative run length)"
+    total = int(runs.sum())
+    if total != h * w:
+        return f"RLE runs cover {total} pixels, the image has {h}x{w} = {h * w}"
+    return None
+
+
+def _parse_polygon(seg: list, path: Path, rec: str, strict: bool) -> dict[str, Any]:
+    if not seg:
+        raise LabglassError("empty segmentation list", path=path, record=rec)
+    polys = []
+    for k, part in enumerate(seg):
+        if not isinstance(part, list):
+            raise LabglassError(f"polygon part {k} is not a list", path=path, record=rec)
+        if len(part) % 2 or len(part) < (6 if strict else 2):
+            raise LabglassError(
+                f"polygon part {k} needs an even number (>= 6) of coordinates, has {len(part)}",
+                path=path,
+                record=rec,
+            )
+        try:
+            arr = np.asarray(part)
+        except ValueError:  # nested lists of uneven length
+            arr = np.asarray([], dtype=object)
+        # one array per part; a list of plain numbers has a numeric dtype (bools excepted, which
+        # numpy would also call numeric, so the first value is looked at)
+        kind = arr.dtype.kind
+        if (
+            kind not in "iuf"
+            or not (arr.ndim == 1 or (arr.ndim == 2 and arr.shape[1] == 2))
+            or type(part[0]) is bool
+            or (kind == "f" and not np.isfinite(arr).all())
+        ):
+            raise LabglassError(
+                f"polygon part {k} has a coordinate that is not a finite number",
+                path=path,
+                record=rec,
+            )
+        polys.append(arr.astype(np.float64, copy=False).reshape(-1, 2))
+    return {"polygons": polys}
+
+
+def _parse_rle(seg: dict, path: Path, rec: str, h: int, w: int) -> dict[str, Any]:
+    if "counts" not in seg or "size" not in seg:
+        raise LabglassError("RLE needs 'counts' and 'size'", path=path, record=rec)
+    size, counts = seg["size"], seg["counts"]
+    if not (isinstance(size, list) and len(size) == 2):
+        raise LabglassError("RLE 'size' must be [height, width]", path=path, record=rec)
+    if [_int(size[0], path, rec, "RLE height"), _int(size[1], path, rec, "RLE width")] != [h, w]:
+        raise LabglassError(
+            f"RLE size {size} disagrees with image size [{h}, {w}]", path=path, record=rec
+        )
+    if isinstance(counts, str):
+        problem = rle_counts_problem(counts, h, w)
+        if problem:
+            raise LabglassError(problem, path=path, record=rec)
+        return {"rle": {"size": [h, w], "counts": counts}}
+    if isinstance(counts, list):
+        runs = np.asarray(counts) if counts else np.zeros(0, dtype=np.int64)
+        ok = runs.ndim == 1 and runs.dtype.kind in "iu" and (runs.size == 0 or runs.min() >= 0)
+        if not ok or int(runs.sum()) != h * w:
+            raise LabglassError(
+                "uncompressed RLE counts do not cover the image", path=path, record=rec
+            )
+        return {"rle": masks.uncompressed_to_rle({"size": [h, w], "counts": counts})}
+    raise LabglassError("undecodable RLE 'counts'", path=path, record=rec)
 
 
 def _parse_segmentation(
     seg: Any, path: Path, rec: str, h: int, w: int, strict: bool = True
 ) -> dict[str, Any]:
     if isinstance(seg, list):
-        if not seg:
-            raise LabglassError("empty segmentation list", path=path, record=rec)
-        polys = []
-        for k, part in enumerate(seg):
-            if not isinstance(part, list):
-                raise LabglassError(f"polygon part {k} is not a list", path=path, record=rec)
-            if len(part) % 2 or len(part) < (6 if strict else 2):
-                raise LabglassError(
-                    f"polygon part {k} needs an even number (>= 6) of coordinates, has {len(part)}",
-                    path=path,
-                    record=rec,
-                )
-            arr = np.asarray(part)
-            if arr.dtype.kind not in "iuf" or any(type(v) is bool for v in part[:1]):
-                # slow path only to name the offending value
-                arr = np.asarray([_num(v, path, rec, f"polygon part {k} coordinate") for v in part])
-            polys.append(masks.as_polygon(arr.astype(np.float64, copy=False)))
-        return {"polygons": polys}
+        return _parse_polygon(seg, path, rec, strict)
     if isinstance(seg, dict):
-        if "counts" not in seg or "size" not in seg:
-            raise LabglassError("RLE needs 'counts' and 'size'", path=path, record=rec)
-        size = seg["size"]
-        if not (isinstance(size, list) and len(size) == 2):
-            raise LabglassError("RLE 'size' must be [height, width]", path=path, record=rec)
-        if [int(size[0]), int(size[1])] != [h, w]:
-            raise LabglassError(
-                f"RLE size {size} disagrees with image size [{h}, {w}]", path=path, record=rec
-            )
-        try:
-            if isinstance(seg["counts"], list):
-                rle = masks.uncompressed_to_rle(seg)
-            elif isinstance(seg["counts"], str):
-                rle = {"size": [h, w], "counts": seg["counts"]}
-                masks.rle_area(rle)  # decodes: raises on garbage
-            else:
-                raise TypeError
-        except Exception:
-            raise LabglassError("undecodable RLE 'counts'", path=path, record=rec) from None
-        return {"rle": rle}
+        return _parse_rle(seg, path, rec, h, w)
     raise LabglassError("segmentation must be a polygon list or an RLE dict", path=path, record=rec)
 
 
@@ -108,9 +205,9 @@ def dataset_from_coco(doc: Any, path: str | Path = "<coco>", *, strict: bool = T
         for key in ("id", "width", "height", "file_name"):
             if key not in im:
                 raise LabglassError(f"missing '{key}'", path=path, record=rec)
-        iid = int(_num(im["id"], path, rec, "id"))
-        w = int(_num(im["width"], path, rec, "width"))
-        h = int(_num(im["height"], path, rec, "height"))
+        iid = _int(im["id"], path, rec, "id")
+        w = _int(im["width"], path, rec, "width")
+        h = _int(im["height"], path, rec, "height")
         if w <= 0 or h <= 0:
             raise LabglassError(f"non-positive image size {w}x{h}", path=path, record=rec)
         if iid in images:
@@ -137,17 +234,17 @@ def dataset_from_coco(doc: Any, path: str | Path = "<coco>", *, strict: bool = T
             if key not in ann:
                 raise LabglassError(f"missing '{key}'", path=path, record=rec)
         if "id" in ann:
-            aid = int(_num(ann["id"], path, rec, "id"))
+            aid = _int(ann["id"], path, rec, "id")
             rec = f"annotations[{i}] (id {aid})"
             if aid in seen_ann:
                 raise LabglassError(f"duplicate annotation id {aid}", path=path, record=rec)
             seen_ann.add(aid)
         else:
             aid = None
-        iid = int(_num(ann["image_id"], path, rec, "image_id"))
+        iid = _int(ann["image_id"], path, rec, "image_id")
         if iid not in images:
             raise LabglassError(f"unknown image_id {iid}", path=path, record=rec)
-        cid = int(_num(ann["category_id"], path, rec, "category_id"))
+        cid = _int(ann["category_id"], path, rec, "category_id")
         if cid not in cat_ids:
             raise LabglassError(f"unknown category_id {cid}", path=path, record=rec)
         img = images[iid]
@@ -172,6 +269,7 @@ def dataset_from_coco(doc: Any, path: str | Path = "<coco>", *, strict: bool = T
 
 
 def read_coco(path: str | Path) -> Dataset:
+    """Read a COCO instances file; LabglassError naming the file (and record) when it is bad."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

@@ -30,15 +30,12 @@ from .. import masks
 from ..atomic import write_text
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
-from ..geometry.centroids import mask_box
 from ..label_map import (
     IGNORE_LABEL,
-    apply_categories,
     collapse_ignore_regions,
     public_attributes,
     source_taxonomy,
 )
-from ..taxonomy import Taxonomy
 from ._common import Notes, WriteReport, parts_geometry, source_category
 
 AREA_TAGS = ("polygon", "box", "mask", "ellipse")
@@ -158,7 +155,8 @@ def _parse_xml(path: Path) -> ET.Element:
 
 
 def load_cvat(src: Path) -> tuple[Dataset, Notes]:
-    """Read a CVAT for images 1.1 XML (or a folder holding ``annotations.xml``)."""
+    """Read a CVAT for images 1.1 XML (or a folder holding ``annotations.xml``) onto its own
+    labels: the declared ones in declaration order, then any others first seen first."""
     src = Path(src)
     path = src / "annotations.xml" if src.is_dir() else src
     root = _parse_xml(path)
@@ -266,27 +264,6 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
     return Dataset(images=images, taxonomy=taxonomy, info={"source_format": "cvat"}), notes
 
 
-def read_cvat(
-    src: Path,
-    *,
-    taxonomy: Taxonomy | None = None,
-    label_map: dict[str, str | None] | None = None,
-    keep_categories: bool = False,
-    drop_unknown: bool = False,
-) -> Dataset:
-    """Read CVAT for images 1.1 XML into the canonical dataset (see the module docstring)."""
-    raw, _ = load_cvat(src)
-    ds, _ = apply_categories(
-        raw,
-        taxonomy,
-        label_map=label_map,
-        keep_categories=keep_categories,
-        drop_unknown=drop_unknown,
-        source=src,
-    )
-    return ds
-
-
 def _fmt(v: float) -> str:
     return repr(float(v))  # shortest round-trip form: COCO -> CVAT -> COCO keeps every digit
 
@@ -318,9 +295,10 @@ def _shape_elements(
             els.append(el)
     else:
         bitmap = masks.rle_to_mask(inst.rle)  # type: ignore[arg-type]
-        if not bitmap.any():
+        bounds = masks.mask_pixel_bounds(bitmap)
+        if bounds is None:
             return [], False
-        x0, y0, x1, y1 = (int(v) for v in mask_box(bitmap))
+        x0, y0, x1, y1 = bounds  # inclusive: CVAT's box is right - left + 1 wide
         el = ET.Element("mask", dict(common))
         el.set("rle", ", ".join(str(r) for r in cvat_rle_encode(bitmap[y0 : y1 + 1, x0 : x1 + 1])))
         el.set("left", str(x0))

@@ -1,120 +1,166 @@
-"""The format registry: a name -> how to read it and how to write it. Plain data.
+"""The format registry and its two entry points, :func:`read_dataset` and :func:`write_dataset`.
 
-``labglass convert --from NAME --to NAME`` dispatches through :data:`FORMATS`. A loader returns
-the dataset on the *source's own* labels plus counters of what it skipped; mapping onto the
-target categories happens once, in :mod:`labglass_is.convert`. A writer returns a
-:class:`~labglass_is.io._common.WriteReport` (paths and lossy counts).
+A format is a name (plus aliases), a reader and/or a writer, and the options class of each
+(:mod:`labglass_is.io.options`). A reader returns the dataset on the *source's own* labels plus
+counters of what it skipped (:data:`~labglass_is.io._common.Notes`); mapping onto target
+categories is a separate stage (:func:`labglass_is.label_map.apply_categories`), never a
+reader's job. A writer returns a :class:`~labglass_is.io._common.WriteReport` (paths and lossy
+counts). ``labglass convert`` and ``labglass validate`` read and write only through here.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from ..dataset import Dataset
 from ..errors import LabglassError
 from . import coco, cvat, labelme, mask_png, via, yolo_seg
 from ._common import Notes, WriteReport
+from .options import (
+    CocoReadOptions,
+    CocoWriteOptions,
+    CvatReadOptions,
+    CvatWriteOptions,
+    LabelmeReadOptions,
+    LabelmeWriteOptions,
+    MaskPngReadOptions,
+    ReadOptions,
+    ViaReadOptions,
+    WriteOptions,
+    YoloSegReadOptions,
+    YoloSegWriteOptions,
+)
 
-Loader = Callable[[Path, dict[str, Any]], tuple[Dataset, Notes]]
-Writer = Callable[[Dataset, Path, dict[str, Any]], WriteReport]
+#: ``reader(src, **options)``: the dataset on the source's own labels, and notes.
+Reader = Callable[..., tuple[Dataset, Notes]]
+#: ``writer(ds, dst, **options)``: what was written and what was lossy.
+Writer = Callable[..., WriteReport]
+
+NAME_IT = "name it (convert --from, validate --format)"
+_VERB = {"read": "read", "write": "written"}
 
 
 @dataclass(frozen=True)
 class FormatSpec:
+    """One registered format: how to read it and how to write it, each with its options type."""
+
     name: str
     description: str
-    load: Loader | None
-    write: Writer | None
+    reader: Reader | None
+    read_options: type[ReadOptions] | None
+    writer: Writer | None
+    write_options: type[WriteOptions] | None
     aliases: tuple[str, ...] = ()
 
+    def checked_read_options(self, options: ReadOptions | None) -> ReadOptions:
+        """``options``, or this format's defaults for None; another format's options raise."""
+        return _checked(self, "read", self.read_options, options)
 
-NAME_IT = "name it (convert --from, validate --format)"
+    def checked_write_options(self, options: WriteOptions | None) -> WriteOptions:
+        """As :meth:`checked_read_options`, for writing."""
+        return _checked(self, "write", self.write_options, options)
 
 
-def _load_coco(src: Path, opts: dict[str, Any]) -> tuple[Dataset, Notes]:
+def _checked(spec: FormatSpec, need: str, cls: type | None, options: Any) -> Any:
+    if cls is None:
+        raise LabglassError(f"format {spec.name!r} cannot be {_VERB[need]}")
+    if options is None:
+        return cls()
+    if not isinstance(options, cls):
+        raise LabglassError(
+            f"format {spec.name!r} takes {cls.__name__} to {need}, got {type(options).__name__}"
+        )
+    return options
+
+
+def _as_kwargs(options: ReadOptions | WriteOptions) -> dict[str, Any]:
+    # shallow on purpose: option values (paths, flags) go to the reader as they are
+    return {f.name: getattr(options, f.name) for f in fields(options)}
+
+
+def _read_coco(src: Path, *, images_dir: Path | None = None) -> tuple[Dataset, Notes]:
     if src.is_dir():
         cands = sorted(src.glob("*.json"))
         if len(cands) != 1:
             raise LabglassError("give the COCO JSON file itself", path=src)
         src = cands[0]
-    return coco.load_coco(src)
+    ds, notes = coco.load_coco(src)
+    _locate_images(ds, images_dir)
+    return ds, notes
 
 
-def _write_coco(ds: Dataset, dst: Path, opts: dict[str, Any]) -> WriteReport:
+def _write_coco(ds: Dataset, dst: Path, *, indent: int | None = None) -> WriteReport:
     path = coco.coco_output_path(dst)
-    return WriteReport(paths=[coco.write_coco(ds, path, indent=opts.get("indent"))])
+    return WriteReport(paths=[coco.write_coco(ds, path, indent=indent)])
 
 
-def _load_labelme(src: Path, opts: dict[str, Any]) -> tuple[Dataset, Notes]:
-    return labelme.load_labelme(src)
+def _read_cvat(src: Path, *, images_dir: Path | None = None) -> tuple[Dataset, Notes]:
+    ds, notes = cvat.load_cvat(src)
+    _locate_images(ds, images_dir)
+    return ds, notes
 
 
-def _write_labelme(ds: Dataset, dst: Path, opts: dict[str, Any]) -> WriteReport:
-    return labelme.write_labelme_report(
-        ds,
-        dst,
-        image_root=opts.get("images_dir"),
-        embed_images=bool(opts.get("embed_images", False)),
-        rle_as=opts.get("rle_as", "mask"),
-    )
-
-
-def _load_cvat(src: Path, opts: dict[str, Any]) -> tuple[Dataset, Notes]:
-    return cvat.load_cvat(src)
-
-
-def _write_cvat(ds: Dataset, dst: Path, opts: dict[str, Any]) -> WriteReport:
-    return cvat.write_cvat(ds, dst)
-
-
-def _load_via(src: Path, opts: dict[str, Any]) -> tuple[Dataset, Notes]:
-    return via.load_via(
-        src, images_dir=opts.get("images_dir"), label_attribute=opts.get("label_attribute")
-    )
-
-
-def _load_yolo(src: Path, opts: dict[str, Any]) -> tuple[Dataset, Notes]:
-    return yolo_seg.load_yolo_seg(src)
-
-
-def _write_yolo(ds: Dataset, dst: Path, opts: dict[str, Any]) -> WriteReport:
-    return yolo_seg.write_yolo_seg(
-        ds, dst, image_root=opts.get("images_dir"), link=bool(opts.get("link_images", False))
-    )
-
-
-def _load_masks(src: Path, opts: dict[str, Any]) -> tuple[Dataset, Notes]:
-    return mask_png.load_mask_png(
-        src,
-        images_dir=opts.get("images_dir"),
-        label=opts.get("mask_label", "object"),
-        min_area=int(opts.get("min_area", 0)),
-        connectivity=int(opts.get("connectivity", 8)),
-    )
+def _locate_images(ds: Dataset, images_dir: Path | None) -> None:
+    # COCO and CVAT name images relative to a folder the file does not record
+    if images_dir is not None:
+        for img in ds.images:
+            img.source_image = Path(images_dir) / img.file_name
 
 
 FORMATS: dict[str, FormatSpec] = {
     f.name: f
     for f in (
-        FormatSpec("coco", "COCO instances JSON (polygons, RLE, crowd)", _load_coco, _write_coco),
-        FormatSpec("labelme", "LabelMe JSON, one file per image", _load_labelme, _write_labelme),
-        FormatSpec("cvat", "CVAT for images 1.1 XML", _load_cvat, _write_cvat),
-        FormatSpec("via", "VGG Image Annotator 1.x/2.x JSON (read only)", _load_via, None),
+        FormatSpec(
+            "coco",
+            "COCO instances JSON (polygons, RLE, crowd)",
+            _read_coco,
+            CocoReadOptions,
+            _write_coco,
+            CocoWriteOptions,
+        ),
+        FormatSpec(
+            "labelme",
+            "LabelMe JSON, one file per image",
+            labelme.load_labelme,
+            LabelmeReadOptions,
+            labelme.write_labelme,
+            LabelmeWriteOptions,
+        ),
+        FormatSpec(
+            "cvat",
+            "CVAT for images 1.1 XML",
+            _read_cvat,
+            CvatReadOptions,
+            cvat.write_cvat,
+            CvatWriteOptions,
+        ),
+        FormatSpec(
+            "via",
+            "VGG Image Annotator 1.x/2.x JSON (read only)",
+            via.load_via,
+            ViaReadOptions,
+            None,
+            None,
+        ),
         FormatSpec(
             "yolo_seg",
             "Ultralytics YOLO-seg (images/, labels/, data.yaml)",
-            _load_yolo,
-            _write_yolo,
+            yolo_seg.load_yolo_seg,
+            YoloSegReadOptions,
+            yolo_seg.write_yolo_seg,
+            YoloSegWriteOptions,
             aliases=("yolo", "yolo-seg", "ultralytics"),
         ),
         FormatSpec(
             "mask_png",
             "instance-id / binary mask PNGs (read only)",
-            _load_masks,
+            mask_png.load_mask_png,
+            MaskPngReadOptions,
+            None,
             None,
             aliases=("masks", "mask-png", "voc"),
         ),
@@ -122,7 +168,7 @@ FORMATS: dict[str, FormatSpec] = {
 }
 
 
-def get_format(name: str, *, need: str) -> FormatSpec:
+def get_format(name: str, *, need: Literal["read", "write"]) -> FormatSpec:
     """The registered format ``name`` (or alias) that can ``need`` ('read' or 'write')."""
     key = name.lower().replace("-", "_")
     spec = FORMATS.get(key) or next(
@@ -130,16 +176,39 @@ def get_format(name: str, *, need: str) -> FormatSpec:
     )
     if spec is None:
         raise LabglassError(f"unknown format {name!r}; known: {', '.join(FORMATS)}")
-    if need == "read" and spec.load is None or need == "write" and spec.write is None:
-        can = [f.name for f in FORMATS.values() if (f.load if need == "read" else f.write)]
-        verb = "read" if need == "read" else "written"
+    if need == "read" and spec.reader is None or need == "write" and spec.writer is None:
+        can = [f.name for f in FORMATS.values() if (f.reader if need == "read" else f.writer)]
         raise LabglassError(
-            f"format {spec.name!r} cannot be {verb}; formats that can: {', '.join(can)}"
+            f"format {spec.name!r} cannot be {_VERB[need]}; formats that can: {', '.join(can)}"
         )
     return spec
 
 
-def detect_format(src: Path) -> str:
+def read_dataset(
+    fmt: str | None, src: str | Path, options: ReadOptions | None = None
+) -> tuple[Dataset, Notes]:
+    """Read ``src`` in format ``fmt`` (a name or alias; None: detected from ``src``).
+
+    Returns the dataset on the source's own labels and the reader's notes. ``options`` must be
+    the format's read options class (None: its defaults); anything else raises
+    :class:`LabglassError` before the source is opened.
+    """
+    src = Path(src)
+    spec = get_format(fmt if fmt is not None else detect_format(src), need="read")
+    opts = spec.checked_read_options(options)
+    return spec.reader(src, **_as_kwargs(opts))  # type: ignore[misc]
+
+
+def write_dataset(
+    fmt: str, ds: Dataset, dst: str | Path, options: WriteOptions | None = None
+) -> WriteReport:
+    """Write ``ds`` to ``dst`` in format ``fmt`` (a name or alias); see :func:`read_dataset`."""
+    spec = get_format(fmt, need="write")
+    opts = spec.checked_write_options(options)
+    return spec.writer(ds, Path(dst), **_as_kwargs(opts))  # type: ignore[misc]
+
+
+def detect_format(src: str | Path) -> str:
     """Guess the format of ``src`` from its layout and first bytes; raises if unsure."""
     src = Path(src)
     if src.is_dir():
@@ -164,6 +233,8 @@ def detect_format(src: Path) -> str:
             return "mask_png"
         if suffix == ".json":
             return _json_kind(src)
+    elif not src.exists():
+        raise LabglassError("source not found", path=src)
     raise LabglassError("cannot tell the format; " + NAME_IT, path=src)
 
 

@@ -33,21 +33,17 @@ from .. import masks
 from ..atomic import write_text
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
-from ..geometry.centroids import mask_box
 from ..label_map import (
     IGNORE_LABEL,
-    apply_categories,
     collapse_ignore_regions,
     public_attributes,
     source_taxonomy,
 )
-from ..taxonomy import Taxonomy
 from ._common import (
     Notes,
     WriteReport,
     common_root,
     decode_image_bytes,
-    image_bytes,
     image_source,
     list_files,
     number,
@@ -57,8 +53,6 @@ from ._common import (
     positive_int,
     read_json,
     rel_posix,
-    set_image_bytes,
-    set_source_image,
     source_category,
 )
 
@@ -232,14 +226,14 @@ def _read_one(
         instances=instances,
         provenance=provenance,
         attributes=dict(attrs) if isinstance(attrs, dict) else {},
+        source_image=img_file,
     )
-    set_source_image(img, img_file)
     if doc.get("flags") and isinstance(doc["flags"], dict):
         img.attributes.setdefault("flags", dict(doc["flags"]))
     data = doc.get("imageData")
     if isinstance(data, str) and data:
         try:
-            set_image_bytes(img, base64.b64decode(data, validate=False))
+            img.image_bytes = base64.b64decode(data, validate=False)
         except (binascii.Error, ValueError):
             raise LabglassError("imageData is not valid base64", path=path) from None
         notes["embedded_images"] += 1
@@ -283,33 +277,6 @@ def load_labelme(
     return ds, notes
 
 
-def read_labelme(
-    src: Path | list[Path],
-    *,
-    taxonomy: Taxonomy | None = None,
-    label_map: dict[str, str | None] | None = None,
-    keep_categories: bool = False,
-    drop_unknown: bool = False,
-    image_root: Path | None = None,
-) -> Dataset:
-    """Read LabelMe JSON into the canonical dataset on ``taxonomy`` (glassware by default).
-
-    With ``keep_categories`` the labels found become the categories (ids 1..N, first seen
-    first). Labels not in the target stop the read (listing them with counts) unless
-    ``drop_unknown``. See the module docstring for shapes, groups and ignore regions.
-    """
-    raw, _ = load_labelme(src, image_root=image_root)
-    ds, _ = apply_categories(
-        raw,
-        taxonomy,
-        label_map=label_map,
-        keep_categories=keep_categories,
-        drop_unknown=drop_unknown,
-        source=src if not isinstance(src, (list, tuple)) else None,
-    )
-    return ds
-
-
 def _json_path(out_dir: Path, file_name: str) -> Path:
     rel = Path(file_name)
     if rel.is_absolute() or ".." in rel.parts:
@@ -335,13 +302,15 @@ def _polygon_shapes(
     return out
 
 
-def _mask_shape_dict(label: str, bitmap: np.ndarray, group: int | None, flags: dict) -> dict:
-    x0, y0, x1, y1 = (int(v) for v in mask_box(bitmap))
+def _mask_shape_dict(
+    label: str, bitmap: np.ndarray, bounds: tuple[int, int, int, int], flags: dict
+) -> dict:
+    x0, y0, x1, y1 = bounds  # labelme's two points are the first and last pixel, inclusive
     crop = bitmap[y0 : y1 + 1, x0 : x1 + 1]
     return {
         "label": label,
         "points": [[float(x0), float(y0)], [float(x1), float(y1)]],
-        "group_id": group,
+        "group_id": None,
         "description": "",
         "shape_type": "mask",
         "flags": dict(flags),
@@ -367,11 +336,12 @@ def _instance_shapes(
         shapes = _polygon_shapes(label, parts, gid, flags, extra)
     else:
         bitmap = masks.rle_to_mask(inst.rle)  # type: ignore[arg-type]
-        if not bitmap.any():
+        bounds = masks.mask_pixel_bounds(bitmap)
+        if bounds is None:
             rep.lossy["empty_masks_skipped"] += 1
             return [], False
         if rle_as == "mask":
-            shapes = [_mask_shape_dict(label, bitmap, None, flags)]
+            shapes = [_mask_shape_dict(label, bitmap, bounds, flags)]
             gid = None
         else:
             res = masks.mask_to_polygons_exact(bitmap)
@@ -392,7 +362,7 @@ def _instance_shapes(
     return shapes, gid is not None
 
 
-def write_labelme_report(
+def write_labelme(
     ds: Dataset,
     out_dir: Path,
     *,
@@ -400,7 +370,15 @@ def write_labelme_report(
     embed_images: bool = False,
     rle_as: str = "mask",
 ) -> WriteReport:
-    """Write one LabelMe JSON per image; see :func:`write_labelme`. Returns what was lossy."""
+    """Write one LabelMe JSON per image into ``out_dir``; returns the paths and what was lossy.
+
+    The JSON of image ``file_name`` is ``out_dir/<file_name>.json`` (sub-folders kept).
+    ``imagePath`` points at ``image_root/file_name`` relative to the JSON; without
+    ``image_root`` the image is expected beside the JSON (``imagePath`` is its bare name).
+    ``embed_images`` stores the image bytes in ``imageData`` (the source's own embedded bytes,
+    else the file). ``rle_as`` writes RLE instances as ``mask`` shapes or traced ``polygon``
+    outlines. Each file is written atomically.
+    """
     if rle_as not in ("mask", "polygon"):
         raise LabglassError(f"rle_as must be 'mask' or 'polygon', got {rle_as!r}")
     out_dir = Path(out_dir)
@@ -415,7 +393,7 @@ def write_labelme_report(
                 record=f"image {img.id} ({img.file_name})",
             )
         targets[jp] = img.id
-        if embed_images and image_bytes(img) is None:
+        if embed_images and img.image_bytes is None:
             src = image_source(img, image_root)
             if src is None or not src.is_file():
                 raise LabglassError(
@@ -450,7 +428,7 @@ def write_labelme_report(
             group += int(used)
         data = None
         if embed_images:
-            raw = image_bytes(img)
+            raw = img.image_bytes
             if raw is None:
                 raw = image_source(img, image_root).read_bytes()  # type: ignore[union-attr]
             data = base64.b64encode(raw).decode("ascii")
@@ -473,23 +451,3 @@ def write_labelme_report(
         text = json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
         rep.paths.append(write_text(jp, text))
     return rep
-
-
-def write_labelme(
-    ds: Dataset,
-    out_dir: Path,
-    *,
-    image_root: Path | None = None,
-    embed_images: bool = False,
-    rle_as: str = "mask",
-) -> list[Path]:
-    """Write one LabelMe JSON per image into ``out_dir``; returns the paths written.
-
-    The JSON of image ``file_name`` is ``out_dir/<file_name>.json`` (sub-folders kept).
-    ``imagePath`` points at ``image_root/file_name`` relative to the JSON; without
-    ``image_root`` the image is expected beside the JSON (``imagePath`` is its bare name).
-    ``embed_images`` stores the image bytes in ``imageData``. Each file is written atomically.
-    """
-    return write_labelme_report(
-        ds, out_dir, image_root=image_root, embed_images=embed_images, rle_as=rle_as
-    ).paths

@@ -26,9 +26,8 @@ import numpy as np
 from .. import masks
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
-from ..label_map import IGNORE_ALL_ID, apply_categories, source_taxonomy
-from ..taxonomy import Taxonomy
-from ._common import IMAGE_SUFFIXES, Notes, rel_posix, set_source_image
+from ..label_map import IGNORE_ALL_ID, source_taxonomy
+from ._common import IMAGE_SUFFIXES, Notes, rel_posix
 
 MASK_SUFFIXES = ("-mask", "_mask", ".mask", "-masks", "_masks")
 VOID = 255
@@ -140,9 +139,9 @@ def _voc(
                 height=h,
                 instances=insts,
                 provenance=Provenance(source_file=rel_posix(of, root)),
+                source_image=img_path,
             )
         )
-        set_source_image(images[-1], img_path)
     # category ids were parked as -1 - class index; renumber to first-seen label order
     order = list(dict.fromkeys(used))
     for img in images:
@@ -215,35 +214,8 @@ def load_mask_png(
                 height=h,
                 instances=insts,
                 provenance=Provenance(source_file=rel_posix(f, root)),
+                source_image=img_path,
             )
         )
-        set_source_image(images[-1], img_path)
     tax = source_taxonomy([label])
     return Dataset(images=images, taxonomy=tax, info={"source_format": "mask_png"}), notes
-
-
-def read_mask_png(
-    src: Path,
-    *,
-    taxonomy: Taxonomy | None = None,
-    label_map: dict[str, str | None] | None = None,
-    keep_categories: bool = False,
-    drop_unknown: bool = False,
-    images_dir: Path | None = None,
-    label: str = "object",
-    min_area: int = 0,
-    connectivity: int = 8,
-) -> Dataset:
-    """Read mask PNGs into the canonical dataset (see the module docstring)."""
-    raw, _ = load_mask_png(
-        src, images_dir=images_dir, label=label, min_area=min_area, connectivity=connectivity
-    )
-    ds, _ = apply_categories(
-        raw,
-        taxonomy,
-        label_map=label_map,
-        keep_categories=keep_categories,
-        drop_unknown=drop_unknown,
-        source=src,
-    )
-    return ds

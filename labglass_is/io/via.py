@@ -22,16 +22,8 @@ import numpy as np
 
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
-from ..label_map import apply_categories, source_taxonomy
-from ..taxonomy import Taxonomy
-from ._common import (
-    Notes,
-    image_size,
-    number,
-    read_json,
-    set_source_image,
-    source_category,
-)
+from ..label_map import source_taxonomy
+from ._common import Notes, image_size, number, read_json, source_category
 
 LABEL_KEYS = ("label", "class", "name", "category", "type")
 
@@ -174,31 +166,8 @@ def load_via(
             height=size[1],
             instances=instances,
             provenance=Provenance(source_file=path.name),
+            source_image=images_dir / fname,
         )
-        set_source_image(img, images_dir / fname)
         images.append(img)
     taxonomy = source_taxonomy(sorted(labels, key=labels.get))  # type: ignore[arg-type]
     return Dataset(images=images, taxonomy=taxonomy, info={"source_format": "via"}), notes
-
-
-def read_via(
-    src: Path,
-    *,
-    taxonomy: Taxonomy | None = None,
-    label_map: dict[str, str | None] | None = None,
-    keep_categories: bool = False,
-    drop_unknown: bool = False,
-    images_dir: Path | None = None,
-    label_attribute: str | None = None,
-) -> Dataset:
-    """Read VIA JSON into the canonical dataset on ``taxonomy`` (glassware by default)."""
-    raw, _ = load_via(src, images_dir=images_dir, label_attribute=label_attribute)
-    ds, _ = apply_categories(
-        raw,
-        taxonomy,
-        label_map=label_map,
-        keep_categories=keep_categories,
-        drop_unknown=drop_unknown,
-        source=src,
-    )
-    return ds

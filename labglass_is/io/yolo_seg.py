@@ -35,17 +35,15 @@ from .. import masks
 from ..atomic import write_bytes, write_json, write_text
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
-from ..label_map import apply_categories, collapse_ignore_regions
+from ..label_map import collapse_ignore_regions
 from ..taxonomy import Category, Taxonomy
 from ._common import (
     IMAGE_SUFFIXES,
     Notes,
     WriteReport,
-    image_bytes,
     image_size,
     image_source,
     read_json,
-    set_source_image,
 )
 
 INDEX_FILE = "labglass_index.json"
@@ -109,7 +107,7 @@ def write_yolo_seg(
     ds: Dataset,
     out_dir: Path,
     *,
-    image_root: Path | None,
+    image_root: Path | None = None,
     link: bool = False,
 ) -> WriteReport:
     """Write the dataset in the Ultralytics YOLO-seg layout; returns paths and lossy counts.
@@ -137,7 +135,7 @@ def write_yolo_seg(
             )
         targets[key] = img.id
         src = image_source(img, image_root)
-        if src is not None and image_bytes(img) is None:
+        if src is not None and img.image_bytes is None:
             if not src.is_file():
                 raise LabglassError(
                     "image file not found (check --images)", path=src, record=f"image {img.id}"
@@ -185,7 +183,7 @@ def write_yolo_seg(
             rep.lossy["points_clipped"] += clipped
             lines.append(line)
         rep.paths.append(write_text(lbl_dst, "".join(ln + "\n" for ln in lines)))
-        data = image_bytes(img)
+        data = img.image_bytes
         if data is not None:
             write_bytes(img_dst, data)
             rep.images["written_from_embedded"] += 1
@@ -401,10 +399,10 @@ def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset
                     instances=insts,
                     provenance=Provenance.from_dict(e.get("provenance")),
                     attributes=attrs,
+                    # labels can be read back where the images were not copied
+                    source_image=f if f.is_file() else None,
                 )
             )
-            if f.is_file():
-                set_source_image(images[-1], f)
         notes["index_used"] = 1
     else:
         seen: set[Path] = set()
@@ -429,29 +427,8 @@ def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset
                         instances=insts,
                         provenance=Provenance(source_file=os.path.relpath(f, root)),
                         attributes={"split": split},
+                        source_image=f,
                     )
                 )
-                set_source_image(images[-1], f)
     info = {"source_format": "yolo_seg"}
     return Dataset(images=images, taxonomy=taxonomy, info=info), notes
-
-
-def read_yolo_seg(
-    src: Path,
-    *,
-    taxonomy: Taxonomy | None = None,
-    label_map: dict[str, str | None] | None = None,
-    keep_categories: bool = False,
-    drop_unknown: bool = False,
-) -> Dataset:
-    """Read a YOLO-seg dataset into the canonical model (class names mapped onto ``taxonomy``)."""
-    raw, _ = load_yolo_seg(src)
-    ds, _ = apply_categories(
-        raw,
-        taxonomy,
-        label_map=label_map,
-        keep_categories=keep_categories,
-        drop_unknown=drop_unknown,
-        source=src,
-    )
-    return ds

@@ -1,6 +1,7 @@
 """Boundary F-score of one pair of masks, with the DAVIS benchmark's semantics.
 
-Definitions (DESIGN.md §4), matching DAVIS ``seg2bmap`` / ``db_eval_boundary``:
+Definitions (docs/metrics.md, "Boundary F-score of one pair"), matching DAVIS ``seg2bmap`` /
+``db_eval_boundary``:
 
 * **Boundary pixels.** A pixel is on the boundary when its value differs from its east, south or
   south-east neighbour; neighbours outside the image count as background, except that in the

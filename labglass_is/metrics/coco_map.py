@@ -1,11 +1,13 @@
 """mAP through pycocotools' COCOeval, with every number returned and nothing printed.
 
-The GT document goes to pycocotools as it is, except for what pycocotools cannot express:
-``ignore`` regions (pycocotools overwrites the ``ignore`` flag with ``iscrowd``) become crowd
-regions copied into every category, because an ignore region has no class (the same rule as
-:mod:`.matching`); and fields COCOeval requires but COCO allows to be absent are filled in. A
-COCO file with ``iscrowd``, ``area``, ``bbox`` and ids, and without ``ignore`` flags, is scored
-exactly as the official tools score it.
+pycocotools is given the GT as :mod:`labglass_is.io.coco` read it, with the regions already
+rasterised for the matching (so COCOeval decodes nothing twice), and changed only where
+pycocotools cannot express the benchmark's rules (docs/metrics.md, "mAP"): ``ignore`` regions
+(pycocotools overwrites the ``ignore`` flag with ``iscrowd``) become crowd regions copied into
+every category, because an ignore region has no class (the same rule as :mod:`.matching`); and
+fields COCOeval requires but COCO allows to be absent are filled in. A COCO file with
+``iscrowd``, ``area``, ``bbox`` and ids, and without ``ignore`` flags, is scored exactly as the
+official tools score it.
 """
 
 from __future__ import annotations
@@ -13,13 +15,21 @@ from __future__ import annotations
 import contextlib
 import copy
 import io
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pycocotools import mask as mask_utils
 from pycocotools.cocoeval import COCOeval
 
+from ..dataset import Dataset
 from .boundary_iou import BoundaryCOCOeval
+from .gt import GroundTruth, load_ground_truth
+
+if TYPE_CHECKING:
+    from pycocotools.coco import COCO
 
 STAT_NAMES = (
     "AP",
@@ -85,45 +95,52 @@ class CocoEvalResult:
             return np.where(valid.any(axis=1), (p * valid).sum(1) / valid.sum(1), np.nan)
 
 
-def prepare_gt_for_cocoeval(doc: dict[str, Any]) -> dict[str, Any]:
-    """A copy of a COCO GT doc that pycocotools scores with our crowd/ignore semantics.
+def cocoeval_gt(gt: GroundTruth | Dataset | Mapping[str, Any] | str | Path) -> COCO:
+    """The pycocotools GT object that scores with the benchmark's crowd/ignore semantics.
 
-    Fields COCOeval needs but a valid COCO file may omit are filled in from the geometry
-    (``iscrowd`` 0, ``area`` and ``bbox`` from the pycocotools rasterisation, missing ``id``s
-    numbered after the largest one); present values are never changed.
+    Fields COCOeval needs but a valid COCO file may omit come from the geometry (``iscrowd`` 0,
+    ``area`` the pycocotools pixel count, ``bbox`` as :meth:`~labglass_is.dataset.Instance.bbox`,
+    missing ``id``s numbered after the largest one); values the source stated are kept.
     """
-    from .. import masks as mask_ops
-
-    cat_ids = [int(c["id"]) for c in doc["categories"]]
-    sizes = {int(im["id"]): (int(im["height"]), int(im["width"])) for im in doc["images"]}
-    next_id = max((int(a["id"]) for a in doc["annotations"] if "id" in a), default=0) + 1
-    anns = []
-    for a in doc["annotations"]:
-        b = dict(a)
-        if "id" not in b:
-            b["id"] = next_id
-            next_id += 1
-        b.setdefault("iscrowd", 0)
-        if "area" not in b or "bbox" not in b:
-            h, w = sizes[int(b["image_id"])]
-            seg = b["segmentation"]
-            if isinstance(seg, list):
-                rle = mask_ops.polygons_to_rle([mask_ops.as_polygon(p) for p in seg], h, w)
+    truth = gt if isinstance(gt, GroundTruth) else load_ground_truth(gt)
+    ds = truth.dataset
+    next_id = max((inst.id for _, inst in ds.iter_instances() if inst.id is not None), default=0)
+    next_id += 1
+    cat_ids = [c.id for c in ds.taxonomy]
+    anns: list[dict[str, Any]] = []
+    for img, gimg in zip(ds.images, truth.images):
+        for inst, region in zip(img.instances, gimg.regions):
+            if inst.id is None:
+                ann_id, next_id = next_id, next_id + 1
             else:
-                rle = mask_ops.uncompressed_to_rle(seg) if isinstance(seg["counts"], list) else seg
-            b.setdefault("area", float(mask_ops.rle_area(rle)))
-            b.setdefault("bbox", mask_ops.rle_bbox(rle))
-        if b.get("ignore"):
+                ann_id = inst.id
+            area = inst.source_area
+            ann = {
+                "id": ann_id,
+                "image_id": img.id,
+                "category_id": inst.category_id,
+                "segmentation": region.rle,
+                "area": float(mask_utils.area(region.rle)) if area is None else area,
+                "bbox": inst.bbox(img.height, img.width),
+                "iscrowd": int(inst.iscrowd),
+            }
+            if not inst.ignore:
+                anns.append(ann)
+                continue
             # an ignore region has no class: a crowd region in every category
-            b.pop("ignore")
             for c in cat_ids:
-                anns.append(dict(b, category_id=c, iscrowd=1, id=next_id))
+                anns.append(dict(ann, category_id=c, iscrowd=1, id=next_id))
                 next_id += 1
-        else:
-            anns.append(b)
-    out = {k: v for k, v in doc.items() if k != "annotations"}
-    out["annotations"] = anns
-    return out
+    return _coco_from_doc(
+        {
+            "images": [
+                {"id": im.id, "file_name": im.file_name, "height": im.height, "width": im.width}
+                for im in ds.images
+            ],
+            "annotations": anns,
+            "categories": [{"id": c.id, "name": c.name} for c in ds.taxonomy],
+        }
+    )
 
 
 class _SparseEvaluate:
@@ -158,8 +175,8 @@ class _SparseEvaluate:
         self._paramsEval = copy.deepcopy(self.params)
 
 
-def _coco_from_doc(doc: dict[str, Any]):
-    from pycocotools.coco import COCO
+def _coco_from_doc(doc: dict[str, Any]) -> COCO:
+    from pycocotools.coco import COCO  # urllib and friends: only when mAP is computed
 
     coco = COCO()
     coco.dataset = doc
@@ -169,24 +186,22 @@ def _coco_from_doc(doc: dict[str, Any]):
 
 
 def coco_map(
-    gt_doc: dict[str, Any],
+    gt: COCO | GroundTruth | Dataset | Mapping[str, Any] | str | Path,
     results: list[dict[str, Any]],
     iou_type: str = "segm",
     *,
     max_dets: tuple[int, int, int] = (1, 10, 100),
-    prepared: bool = False,
-    gt_coco: Any = None,
 ) -> CocoEvalResult:
     """Run COCOeval and return every number; pycocotools' printing is captured into
-    ``summary_text``. ``iou_type``: ``segm``, ``bbox`` or ``boundary`` (Boundary AP,
+    ``summary_text``. ``gt``: a :func:`cocoeval_gt` object (reuse it across iou types), or what
+    that takes. ``iou_type``: ``segm``, ``bbox`` or ``boundary`` (Boundary AP,
     :mod:`.boundary_iou`). ``results`` are COCO result dicts (copied, not modified)."""
     if iou_type not in ("segm", "bbox", "boundary"):
         raise ValueError(f"iou_type must be 'segm', 'bbox' or 'boundary', got {iou_type!r}")
-    gt = (
-        gt_coco
-        if gt_coco is not None
-        else _coco_from_doc(gt_doc if prepared else prepare_gt_for_cocoeval(gt_doc))
-    )
+    from pycocotools.coco import COCO
+
+    if not isinstance(gt, COCO):
+        gt = cocoeval_gt(gt)
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         if results:
@@ -207,8 +222,8 @@ def coco_map(
         ev.evaluate()
         ev.accumulate()
         ev.summarize()
-    # COCOeval rewrites GT dicts in place ('ignore' flags, polygons to RLE); harmless for a reuse
-    # of ``gt_coco`` with another iou_type, and the caller's document was copied beforehand
+    # COCOeval adds its 'ignore' flags to the GT dicts in place: harmless when the same GT
+    # object is reused for another iou_type, as the flags are recomputed each run
     precision = np.asarray(ev.eval["precision"])
     recall = np.asarray(ev.eval["recall"])
     cat_ids = [int(c) for c in ev.params.catIds]

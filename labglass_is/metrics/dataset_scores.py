@@ -6,9 +6,9 @@
   slender categories.
 * **mIoU (strict)**: Σ IoU over matched pairs / number of regular GT instances (a GT without a
   one-to-one match counts 0); instance-weighted, plus the class mean alongside.
-* **mIoU reference**: the authors' optimistic definition (spec §4): for each GT instance the best
-  IoU with *any* prediction of its class (score >= 0.001, top 300 per image, not one-to-one);
-  GTs whose best IoU is 0 are left out, and the rest averaged over instances.
+* **mIoU reference**: the authors' optimistic definition (docs/authors_code.md §4): for each GT
+  instance the best IoU with *any* prediction of its class (score >= 0.001, top 300 per image, not
+  one-to-one); GTs whose best IoU is 0 are left out, and the rest averaged over instances.
 
 All values are fractions in [0, 1] (reports multiply by 100); ``None`` when undefined.
 """
@@ -124,7 +124,8 @@ def reference_best_ious(
     conf: float = 0.001,
     max_det: int = 300,
 ) -> list[tuple[int, float]]:
-    """(category, best IoU) for each regular GT whose best same-class IoU is > 0 (spec §4)."""
+    """(category, best IoU) for each regular GT whose best same-class IoU is > 0
+    (docs/authors_code.md §4)."""
     order = sorted(range(len(pred)), key=lambda i: -pred[i].score)
     kept = [i for i in order if pred[i].score >= conf][:max_det]
     out: list[tuple[int, float]] = []

@@ -1,28 +1,28 @@
 """``evaluate``: one call from a GT and a results file to every benchmark number.
 
-Pipeline: load the GT (COCO path, dict or :class:`~labglass_is.dataset.Dataset`) -> validate the
-results (streamed; any error stops scoring with a message naming the entry) -> one-to-one
-matching per image and category (:mod:`.matching`) -> BF, slender BF, mIoU (:mod:`.dataset_scores`)
--> segm and bbox mAP through pycocotools (:mod:`.coco_map`). Categories come from the GT file,
-so any COCO dataset works; the slender set is matched by category *name*.
+Stages, each a function over small typed state: read the GT (:func:`.gt.load_ground_truth`, from
+a COCO path, dict or :class:`~labglass_is.dataset.Dataset`) -> validate the results (streamed;
+any error stops scoring with a message naming the entry) -> settle the settings (slender ids,
+sweep) -> one-to-one matching per image and category (:mod:`.matching`) and BF, slender BF, mIoU
+(:mod:`.dataset_scores`) -> segm and bbox mAP through pycocotools (:mod:`.coco_map`) -> the
+report. Categories come from the GT file, so any COCO dataset works; the slender set is matched
+by category *name*. Definitions: docs/metrics.md.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..dataset import Dataset
 from ..errors import LabglassError
-from ..io.coco import dataset_to_coco
 from ..taxonomy import default_taxonomy
 from .boundary import tolerance_pixels
-from .coco_map import CocoEvalResult, coco_map
+from .coco_map import CocoEvalResult, coco_map, cocoeval_gt
 from .dataset_scores import (
     CategoryTally,
     DatasetScores,
@@ -31,21 +31,13 @@ from .dataset_scores import (
     reference_best_ious,
     tally_image,
 )
-from .gt import GroundTruth, ground_truth_from_coco, ground_truth_from_dataset
+from .gt import GroundTruth, GtImage, load_ground_truth
+from .headline import Headline, percent, percent_ap
 from .matching import ImageMatches, PredRegion, match_regions
-from .results import ValidatedResults, _GtIndex, validate_results
+from .results import GtIndex, ValidatedResults, validate_results
 
 CURVE_TOLERANCES = (1.0, 2.0, 3.0, 4.0, 5.0)
 DEFAULT_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
-
-
-def _pct(v: float | None) -> float | None:
-    return None if v is None else 100.0 * float(v)
-
-
-def _pct_ap(v: float | None) -> float | None:
-    """pycocotools writes -1 when there is no GT to average over; report that as undefined."""
-    return None if v is None or v < 0 else 100.0 * float(v)
 
 
 @dataclass
@@ -64,38 +56,38 @@ class EvalReport:
     per_image: list[dict[str, Any]] = field(default_factory=list)
     seconds: float = 0.0
 
-    def headline(self) -> dict[str, Any]:
+    def headline(self) -> Headline:
         """The benchmark's headline numbers in percent, plus the counts."""
         s = self.scores
         o = s.overall if s else {}
         sl = s.slender if s else {}
         seg = self.segm.stats if self.segm else {}
         box = self.bbox.stats if self.bbox else {}
-        return {
-            "BF": _pct(o.get("bf")),
-            "BF_matched": _pct(o.get("bf_matched")),
-            "slender_BF": _pct(sl.get("bf")),
-            "slender_BF_matched": _pct(sl.get("bf_matched")),
-            "mAP50": _pct_ap(seg.get("AP50")),
-            "mAP75": _pct_ap(seg.get("AP75")),
-            "mAP50_95": _pct_ap(seg.get("AP")),
-            "box_mAP50": _pct_ap(box.get("AP50")),
-            "box_mAP50_95": _pct_ap(box.get("AP")),
-            "boundary_AP": _pct_ap(self.boundary.stats["AP"]) if self.boundary else None,
-            "mIoU": _pct(o.get("miou")),
-            "mIoU_reference": _pct(o.get("miou_reference")),
-            "TP": o.get("tp"),
-            "FP": o.get("fp"),
-            "FN": o.get("fn"),
-            "n_images": self.counts["n_images"],
-            "n_gt": self.counts["n_gt"],
-            "n_pred": self.counts["n_pred"],
-        }
+        return Headline(
+            BF=percent(o.get("bf")),
+            BF_matched=percent(o.get("bf_matched")),
+            slender_BF=percent(sl.get("bf")),
+            slender_BF_matched=percent(sl.get("bf_matched")),
+            mAP50=percent_ap(seg.get("AP50")),
+            mAP75=percent_ap(seg.get("AP75")),
+            mAP50_95=percent_ap(seg.get("AP")),
+            box_mAP50=percent_ap(box.get("AP50")),
+            box_mAP50_95=percent_ap(box.get("AP")),
+            boundary_AP=percent_ap(self.boundary.stats["AP"]) if self.boundary else None,
+            mIoU=percent(o.get("miou")),
+            mIoU_reference=percent(o.get("miou_reference")),
+            TP=o.get("tp"),
+            FP=o.get("fp"),
+            FN=o.get("fn"),
+            n_images=self.counts["n_images"],
+            n_gt=self.counts["n_gt"],
+            n_pred=self.counts["n_pred"],
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The full record, JSON-serialisable (NaN never appears; undefined values are null)."""
         return {
-            "headline_percent": self.headline(),
+            "headline_percent": self.headline().to_dict(),
             "settings": self.settings,
             "counts": self.counts,
             "boundary_and_iou": self.scores.to_dict() if self.scores else None,
@@ -121,36 +113,17 @@ class EvalReport:
         slender = ", ".join(self.settings["slender_categories"]) or "no slender categories in GT"
         thr = self.settings["score_threshold"]
         rows = [
-            f"BF@{tol}  {f(h['BF'])}   BF-matched {f(h['BF_matched'])}",
-            f"slender BF      {f(h['slender_BF'])}   "
-            f"slender BF-matched {f(h['slender_BF_matched'])}   ({slender})",
-            f"mAP50 {f(h['mAP50'])}   mAP75 {f(h['mAP75'])}   mAP50:95 {f(h['mAP50_95'])}"
-            f"   box mAP50:95 {f(h['box_mAP50_95'])}"
-            + (f"   boundary AP {f(h['boundary_AP'])}" if h["boundary_AP"] is not None else ""),
-            f"mIoU (strict) {f(h['mIoU'])}   mIoU (reference, optimistic) {f(h['mIoU_reference'])}",
-            f"images {h['n_images']}  GT {h['n_gt']}  predictions {h['n_pred']}  "
-            f"(score >= {thr}: TP {h['TP']} FP {h['FP']} FN {h['FN']})",
+            f"BF@{tol}  {f(h.BF)}   BF-matched {f(h.BF_matched)}",
+            f"slender BF      {f(h.slender_BF)}   "
+            f"slender BF-matched {f(h.slender_BF_matched)}   ({slender})",
+            f"mAP50 {f(h.mAP50)}   mAP75 {f(h.mAP75)}   mAP50:95 {f(h.mAP50_95)}"
+            f"   box mAP50:95 {f(h.box_mAP50_95)}"
+            + (f"   boundary AP {f(h.boundary_AP)}" if h.boundary_AP is not None else ""),
+            f"mIoU (strict) {f(h.mIoU)}   mIoU (reference, optimistic) {f(h.mIoU_reference)}",
+            f"images {h.n_images}  GT {h.n_gt}  predictions {h.n_pred}  "
+            f"(score >= {thr}: TP {h.TP} FP {h.FP} FN {h.FN})",
         ]
         return "\n".join(rows)
-
-
-def _load_gt(gt: Any) -> tuple[dict[str, Any], GroundTruth, str]:
-    if isinstance(gt, Dataset):
-        return dataset_to_coco(gt), ground_truth_from_dataset(gt), "<dataset>"
-    if isinstance(gt, (str, Path)):
-        path = Path(gt)
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise LabglassError("GT file not found", path=path) from None
-        except json.JSONDecodeError as exc:
-            raise LabglassError(
-                f"not valid JSON (line {exc.lineno}, column {exc.colno})", path=path
-            ) from None
-        return doc, ground_truth_from_coco(doc, path), str(path)
-    if isinstance(gt, dict):
-        return gt, ground_truth_from_coco(gt, "<gt>"), "<gt>"
-    raise TypeError(f"gt must be a COCO path, dict or Dataset, not {type(gt).__name__}")
 
 
 def resolve_slender(gt: GroundTruth, slender: Iterable[str] | None) -> list[int]:
@@ -175,8 +148,251 @@ def _tolerance_description(tol: float) -> str:
     return f"{tol:g}px" if tol >= 1 else f"{tol:g}*diag"
 
 
+# ------------------------------------------------------------------------------ stage state
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """The checked settings of one evaluation, with the GT's slender category ids."""
+
+    bf_tolerance: float
+    score_threshold: float
+    iou_threshold: float
+    curve_tolerances: tuple[float, ...]
+    sweep: tuple[float, ...]
+    slender_ids: tuple[int, ...]
+    compute_map: bool
+    boundary_ap: bool
+    progress: bool | None
+
+    @property
+    def base_threshold(self) -> float:
+        """The lowest threshold anything is reported at: matching runs once, at this one."""
+        return min([self.score_threshold, *self.sweep])
+
+
+@dataclass
+class MatchScores:
+    """What the matching stage produced: BF / mIoU scores, the score sweep, per-image rows."""
+
+    scores: DatasetScores | None = None
+    score_sweep: list[dict[str, Any]] = field(default_factory=list)
+    per_image: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class MapScores:
+    """What the mAP stage produced (None where not computed)."""
+
+    segm: CocoEvalResult | None = None
+    bbox: CocoEvalResult | None = None
+    boundary: CocoEvalResult | None = None
+
+
+@dataclass
+class _Tallies:
+    """Per-category running sums at the score threshold and at each sweep threshold."""
+
+    main: dict[int, CategoryTally]
+    sweep: dict[float, dict[int, CategoryTally]]
+    n_curve: int
+
+
+# ------------------------------------------------------------------------------ stages
+
+
+def _check_arguments(bf_tolerance: float, score_threshold: float) -> None:
+    tolerance_pixels(bf_tolerance, (1, 1))  # rejects non-positive / NaN early
+    if not 0.0 <= score_threshold <= 1.0:
+        raise LabglassError(f"score threshold must be in [0, 1], got {score_threshold}")
+
+
+def validate_for_scoring(
+    truth: GroundTruth, results: str | Path | Sequence[dict[str, Any]]
+) -> ValidatedResults:
+    """The results checked against the GT's images and categories; raises on any error."""
+    index = GtIndex(
+        {im.id: (im.height, im.width) for im in truth.images}, frozenset(truth.categories)
+    )
+    validated = validate_results(results, index)
+    validated.raise_for_errors()
+    return validated
+
+
+def settle_settings(
+    truth: GroundTruth,
+    *,
+    bf_tolerance: float,
+    score_threshold: float,
+    iou_threshold: float,
+    slender: Iterable[str] | None,
+    curve_tolerances: Sequence[float],
+    score_sweep: Sequence[float] | None,
+    compute_map: bool,
+    boundary_ap: bool,
+    progress: bool | None,
+) -> EvalSettings:
+    """The settings with the slender names resolved against the GT and the sweep cleaned."""
+    return EvalSettings(
+        bf_tolerance=bf_tolerance,
+        score_threshold=score_threshold,
+        iou_threshold=iou_threshold,
+        curve_tolerances=tuple(curve_tolerances),
+        sweep=tuple(sorted({float(s) for s in (score_sweep or ()) if 0.0 <= s <= 1.0})),
+        slender_ids=tuple(resolve_slender(truth, slender)),
+        compute_map=compute_map,
+        boundary_ap=boundary_ap,
+        progress=progress,
+    )
+
+
+def _pred_regions(entries: list[dict[str, Any]]) -> list[PredRegion]:
+    return [
+        PredRegion(
+            e["category_id"],
+            {"size": e["segmentation"]["size"], "counts": e["segmentation"]["counts"].encode()},
+            e["score"],
+        )
+        for e in entries
+    ]
+
+
+def _match_image(
+    img: GtImage, preds: list[PredRegion], settings: EvalSettings, tallies: _Tallies
+) -> dict[str, Any]:
+    """Match one image once, tally it at every threshold; its per-image row."""
+    base = match_regions(
+        img.regions,
+        preds,
+        image_id=img.id,
+        height=img.height,
+        width=img.width,
+        iou_threshold=settings.iou_threshold,
+        score_threshold=settings.base_threshold,
+        bf_tolerance=settings.bf_tolerance,
+        bf_curve=settings.curve_tolerances,
+    )
+    main = base.at_threshold(settings.score_threshold)
+    tally_image(main, tallies.main, tallies.n_curve)
+    for c, v in reference_best_ious(img.regions, preds):
+        t = tallies.main.setdefault(c, CategoryTally(sum_f_curve=[0.0] * tallies.n_curve))
+        t.ref_sum += v
+        t.ref_n += 1
+    for s in settings.sweep:
+        tally_image(base.at_threshold(s), tallies.sweep[s], 0)
+    return _image_row(img.id, img.file_name, main)
+
+
+def _sweep_rows(truth: GroundTruth, settings: EvalSettings, tallies: _Tallies) -> list[dict]:
+    rows = []
+    for s in settings.sweep:
+        agg = aggregate(
+            tallies.sweep[s], categories=dict(truth.categories), slender_ids=settings.slender_ids
+        )
+        rows.append(
+            {
+                "score_threshold": s,
+                "bf": agg.overall["bf"],
+                "bf_matched": agg.overall["bf_matched"],
+                "slender_bf": agg.slender.get("bf"),
+                "miou": agg.overall["miou"],
+                "tp": agg.overall["tp"],
+                "fp": agg.overall["fp"],
+                "fn": agg.overall["fn"],
+            }
+        )
+    return rows
+
+
+def match_and_score(
+    truth: GroundTruth, validated: ValidatedResults, settings: EvalSettings
+) -> MatchScores:
+    """BF, slender BF and mIoU (at the threshold and along the sweep); nothing for boxes."""
+    if not validated.has_masks:
+        return MatchScores()
+    from tqdm import tqdm
+
+    by_image: dict[int, list[dict[str, Any]]] = defaultdict(list)
+    for e in validated.entries:
+        by_image[e["image_id"]].append(e)
+    n_curve = len(settings.curve_tolerances)
+    tallies = _Tallies({}, {s: {} for s in settings.sweep}, n_curve)
+    per_image = []
+    disable = None if settings.progress is None else not settings.progress
+    for img in tqdm(truth.images, desc="matching", unit="img", disable=disable):
+        preds = _pred_regions(by_image.get(img.id, []))
+        per_image.append(_match_image(img, preds, settings, tallies))
+    scores = aggregate(
+        tallies.main,
+        categories=dict(truth.categories),
+        slender_ids=settings.slender_ids,
+        curve_tolerances=settings.curve_tolerances,
+    )
+    return MatchScores(scores, _sweep_rows(truth, settings, tallies), per_image)
+
+
+def map_scores(
+    truth: GroundTruth, validated: ValidatedResults, settings: EvalSettings
+) -> MapScores:
+    """Segm (masks only), bbox and, if asked, Boundary AP, on one pycocotools GT."""
+    if not settings.compute_map:
+        return MapScores()
+    gt_coco = cocoeval_gt(truth)
+    out = MapScores()
+    if validated.has_masks:
+        out.segm = coco_map(gt_coco, validated.entries, "segm")
+    out.bbox = coco_map(gt_coco, validated.entries, "bbox")
+    if settings.boundary_ap and validated.has_masks:
+        out.boundary = coco_map(gt_coco, validated.entries, "boundary")
+    return out
+
+
+def settings_record(
+    truth: GroundTruth, validated: ValidatedResults, settings: EvalSettings
+) -> dict[str, Any]:
+    """The report's ``settings``: what was asked for and how each number is defined."""
+    tol = settings.bf_tolerance
+    sizes = sorted({(im.height, im.width) for im in truth.images})
+    return {
+        "gt": truth.source,
+        "results": validated.source,
+        "bf_tolerance": float(tol),
+        "bf_tolerance_unit": "pixels" if tol >= 1 else "fraction of image diagonal",
+        "bf_tolerance_description": _tolerance_description(tol),
+        "bf_tolerance_pixels_by_image_size": {
+            f"{w}x{h}": tolerance_pixels(tol, (h, w)) for h, w in sizes
+        },
+        "bf_boundary_definition": "DAVIS seg2bmap; inclusive Euclidean disk; DAVIS empty rules",
+        "score_threshold": float(settings.score_threshold),
+        "iou_threshold": float(settings.iou_threshold),
+        "matching": "one-to-one per image and category, greedy by descending score; "
+        "crowd (same category) and ignore (any category) regions absorb predictions",
+        "curve_tolerances_pixels": [float(t) for t in settings.curve_tolerances],
+        "slender_categories": [truth.categories[c] for c in settings.slender_ids],
+        "map": "pycocotools COCOeval, maxDets (1, 10, 100), all predictions (no score threshold)",
+        "miou_reference": "authors' definition: best same-class IoU of any prediction with "
+        "score >= 0.001 (top 300 per image), GTs with IoU 0 excluded, instance mean",
+        "has_masks": validated.has_masks,
+    }
+
+
+def count_record(
+    truth: GroundTruth, validated: ValidatedResults, settings: EvalSettings
+) -> dict[str, int]:
+    """The report's ``counts``: images, GT (regular and crowd/ignore), predictions."""
+    n_gt = truth.n_regular
+    thr = settings.score_threshold
+    return {
+        "n_images": len(truth.images),
+        "n_gt": n_gt,
+        "n_gt_crowd_or_ignore": truth.n_regions - n_gt,
+        "n_pred": len(validated.entries),
+        "n_pred_at_threshold": sum(1 for e in validated.entries if e["score"] >= thr),
+    }
+
+
 def evaluate(
-    gt: str | Path | dict[str, Any] | Dataset,
+    gt: str | Path | Mapping[str, Any] | Dataset,
     results: str | Path | Sequence[dict[str, Any]],
     *,
     bf_tolerance: float = 2.0,
@@ -189,7 +405,7 @@ def evaluate(
     boundary_ap: bool = False,
     progress: bool | None = None,
 ) -> EvalReport:
-    """Score COCO results against a GT with the benchmark's definitions (DESIGN.md §4).
+    """Score COCO results against a GT with the benchmark's definitions (docs/metrics.md).
 
     ``bf_tolerance`` >= 1 is pixels, < 1 a fraction of the image diagonal; BF, mIoU and the
     tolerance curve use predictions with ``score >= score_threshold``; mAP uses all of them
@@ -199,143 +415,33 @@ def evaluate(
     Raises :class:`LabglassError` if the results have any validation error.
     """
     t0 = time.perf_counter()
-    tolerance_pixels(bf_tolerance, (1, 1))  # rejects non-positive / NaN early
-    if not 0.0 <= score_threshold <= 1.0:
-        raise LabglassError(f"score threshold must be in [0, 1], got {score_threshold}")
-    doc, truth, gt_source = _load_gt(gt)
-    index = _GtIndex(
-        {im.id: (im.height, im.width) for im in truth.images}, frozenset(truth.categories)
+    _check_arguments(bf_tolerance, score_threshold)
+    truth = load_ground_truth(gt)
+    validated = validate_for_scoring(truth, results)
+    settings = settle_settings(
+        truth,
+        bf_tolerance=bf_tolerance,
+        score_threshold=score_threshold,
+        iou_threshold=iou_threshold,
+        slender=slender,
+        curve_tolerances=curve_tolerances,
+        score_sweep=score_sweep,
+        compute_map=compute_map,
+        boundary_ap=boundary_ap,
+        progress=progress,
     )
-    validated: ValidatedResults = validate_results(results, index)
-    validated.raise_for_errors()
-    slender_ids = resolve_slender(truth, slender)
-    categories = dict(truth.categories)
-    sweep = sorted({float(s) for s in (score_sweep or ()) if 0.0 <= s <= 1.0})
-    base_threshold = min([score_threshold, *sweep])
-
-    by_image: dict[int, list[dict[str, Any]]] = defaultdict(list)
-    for e in validated.entries:
-        by_image[e["image_id"]].append(e)
-
-    scores: DatasetScores | None = None
-    sweep_rows: list[dict[str, Any]] = []
-    per_image: list[dict[str, Any]] = []
-    if validated.has_masks:
-        from tqdm import tqdm
-
-        tallies: dict[int, CategoryTally] = {}
-        sweep_tallies: dict[float, dict[int, CategoryTally]] = {s: {} for s in sweep}
-        n_curve = len(curve_tolerances)
-        for img in tqdm(
-            truth.images,
-            desc="matching",
-            unit="img",
-            disable=None if progress is None else not progress,
-        ):
-            gt_regions = img.regions
-            preds = [
-                PredRegion(
-                    e["category_id"],
-                    {
-                        "size": e["segmentation"]["size"],
-                        "counts": e["segmentation"]["counts"].encode(),
-                    },
-                    e["score"],
-                )
-                for e in by_image.get(img.id, [])
-            ]
-            base = match_regions(
-                gt_regions,
-                preds,
-                image_id=img.id,
-                height=img.height,
-                width=img.width,
-                iou_threshold=iou_threshold,
-                score_threshold=base_threshold,
-                bf_tolerance=bf_tolerance,
-                bf_curve=curve_tolerances,
-            )
-            main = base.at_threshold(score_threshold)
-            tally_image(main, tallies, n_curve)
-            for c, v in reference_best_ious(gt_regions, preds):
-                tt = tallies.setdefault(c, CategoryTally(sum_f_curve=[0.0] * n_curve))
-                tt.ref_sum += v
-                tt.ref_n += 1
-            for s in sweep:
-                tally_image(base.at_threshold(s), sweep_tallies[s], 0)
-            per_image.append(_image_row(img.id, img.file_name, main))
-        scores = aggregate(
-            tallies,
-            categories=categories,
-            slender_ids=slender_ids,
-            curve_tolerances=curve_tolerances,
-        )
-        for s in sweep:
-            agg = aggregate(sweep_tallies[s], categories=categories, slender_ids=slender_ids)
-            sweep_rows.append(
-                {
-                    "score_threshold": s,
-                    "bf": agg.overall["bf"],
-                    "bf_matched": agg.overall["bf_matched"],
-                    "slender_bf": agg.slender.get("bf"),
-                    "miou": agg.overall["miou"],
-                    "tp": agg.overall["tp"],
-                    "fp": agg.overall["fp"],
-                    "fn": agg.overall["fn"],
-                }
-            )
-
-    segm = bbox = boundary = None
-    if compute_map:
-        from .coco_map import _coco_from_doc, prepare_gt_for_cocoeval
-
-        gt_coco = _coco_from_doc(prepare_gt_for_cocoeval(doc))
-        if validated.has_masks:
-            segm = coco_map(doc, validated.entries, "segm", gt_coco=gt_coco)
-        bbox = coco_map(doc, validated.entries, "bbox", gt_coco=gt_coco)
-        if boundary_ap and validated.has_masks:
-            boundary = coco_map(doc, validated.entries, "boundary", gt_coco=gt_coco)
-
-    sizes = sorted({(im.height, im.width) for im in truth.images})
-    settings = {
-        "gt": gt_source,
-        "results": validated.source,
-        "bf_tolerance": float(bf_tolerance),
-        "bf_tolerance_unit": "pixels" if bf_tolerance >= 1 else "fraction of image diagonal",
-        "bf_tolerance_description": _tolerance_description(bf_tolerance),
-        "bf_tolerance_pixels_by_image_size": {
-            f"{w}x{h}": tolerance_pixels(bf_tolerance, (h, w)) for h, w in sizes
-        },
-        "bf_boundary_definition": "DAVIS seg2bmap; inclusive Euclidean disk; DAVIS empty rules",
-        "score_threshold": float(score_threshold),
-        "iou_threshold": float(iou_threshold),
-        "matching": "one-to-one per image and category, greedy by descending score; "
-        "crowd (same category) and ignore (any category) regions absorb predictions",
-        "curve_tolerances_pixels": [float(t) for t in curve_tolerances],
-        "slender_categories": [categories[c] for c in slender_ids],
-        "map": "pycocotools COCOeval, maxDets (1, 10, 100), all predictions (no score threshold)",
-        "miou_reference": "authors' definition: best same-class IoU of any prediction with "
-        "score >= 0.001 (top 300 per image), GTs with IoU 0 excluded, instance mean",
-        "has_masks": validated.has_masks,
-    }
-    n_gt = truth.n_regular
-    counts = {
-        "n_images": len(truth.images),
-        "n_gt": n_gt,
-        "n_gt_crowd_or_ignore": truth.n_regions - n_gt,
-        "n_pred": len(validated.entries),
-        "n_pred_at_threshold": sum(1 for e in validated.entries if e["score"] >= score_threshold),
-    }
+    matched = match_and_score(truth, validated, settings)
+    maps = map_scores(truth, validated, settings)
     return EvalReport(
-        settings=settings,
-        counts=counts,
-        scores=scores,
-        segm=segm,
-        bbox=bbox,
-        boundary=boundary,
+        settings=settings_record(truth, validated, settings),
+        counts=count_record(truth, validated, settings),
+        scores=matched.scores,
+        segm=maps.segm,
+        bbox=maps.bbox,
+        boundary=maps.boundary,
         validation=validated.summary(),
-        score_sweep=sweep_rows,
-        per_image=per_image,
+        score_sweep=matched.score_sweep,
+        per_image=matched.per_image,
         seconds=time.perf_counter() - t0,
     )
 

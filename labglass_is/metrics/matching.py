@@ -1,6 +1,7 @@
 """One-to-one instance matching per image and category, shared by BF and mIoU.
 
-Rules (DESIGN.md §4), modelled on COCOeval's ``evaluateImg`` at a single IoU threshold:
+Rules (docs/metrics.md, "Matching"), modelled on COCOeval's ``evaluateImg`` at a single IoU
+threshold:
 
 * only predictions with ``score >= score_threshold`` take part;
 * per category, predictions are visited by descending score (stable for ties, as COCO);

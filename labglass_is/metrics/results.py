@@ -11,6 +11,10 @@ and category id): unknown image or category ids, masks of the wrong size, undeco
 past its buffer), scores that are missing, NaN or outside [0, 1], malformed boxes, exact
 duplicates, and GT images without any prediction. Polygon and uncompressed-RLE segmentations are
 converted to compressed RLE, so scoring sees one form.
+
+This module is the one reader of results files: ``labglass eval``, the benchmark runner, the
+``coco-results`` adapter and QA all read them through :func:`validate_results`, so each refuses
+the same entries with the same message (docs/metrics.md, "Results files").
 """
 
 from __future__ import annotations
@@ -23,10 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .. import masks as mask_ops
 from ..errors import LabglassError
+from ..io.coco import rle_counts_problem
 
 _WS = " \t\r\n"
 _DELIMITERS = _WS + ",]"
@@ -75,6 +78,7 @@ class ValidatedResults:
     has_masks: bool
     source: str = "<results>"
     finding_counts: dict[str, int] = field(default_factory=dict)
+    positions: list[int] = field(default_factory=list)  # each entry's index in the input array
 
     @property
     def errors(self) -> list[ResultsFinding]:
@@ -190,76 +194,29 @@ def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[
             raise bad("trailing data after the array")
 
 
-def rle_run_lengths(counts: str) -> np.ndarray:
-    """Decode COCO's compressed RLE string into run lengths (pycocotools ``rleFrString``).
-
-    Raises ValueError on characters outside the alphabet or a truncated last value.
-    """
-    raw = np.frombuffer(counts.encode("ascii"), dtype=np.uint8).astype(np.int64) - 48
-    if raw.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    if raw.min() < 0 or raw.max() > 63:
-        raise ValueError("character outside the RLE alphabet")
-    more = (raw & 0x20) != 0
-    if more[-1]:
-        raise ValueError("truncated last run")
-    ends = np.flatnonzero(~more)
-    starts = np.concatenate(([0], ends[:-1] + 1))
-    lengths = ends - starts + 1
-    if lengths.max() > 12:
-        raise ValueError("run value too long")
-    within = np.arange(raw.size) - np.repeat(starts, lengths)
-    vals = np.add.reduceat((raw & 0x1F) << (5 * within), starts)
-    negative = (raw[ends] & 0x10) != 0
-    vals = np.where(negative, vals - (np.int64(1) << (5 * lengths)), vals)
-    # entries from index 3 on are deltas against the entry two before
-    out = vals.copy()
-    if out.size > 3:
-        odd = out[1::2]
-        out[1::2] = np.cumsum(odd)
-        even_tail = out[2::2]
-        out[2::2] = np.cumsum(even_tail)
-    return out
-
-
-def _check_counts_str(counts: str, h: int, w: int) -> str | None:
-    try:
-        runs = rle_run_lengths(counts)
-    except (ValueError, UnicodeEncodeError) as exc:
-        return f"undecodable RLE counts ({exc})"
-    if runs.size and runs.min() < 0:
-        return "undecodable RLE counts (negative run length)"
-    total = int(runs.sum())
-    if total != h * w:
-        return f"RLE runs cover {total} pixels, the image has {h}x{w} = {h * w}"
-    return None
-
-
 @dataclass(frozen=True)
-class _GtIndex:
+class GtIndex:
+    """What results are checked against: image sizes ``(height, width)`` by id, category ids."""
+
     sizes: dict[int, tuple[int, int]]
     category_ids: frozenset[int]
 
 
-def gt_index(gt: Any) -> _GtIndex:
+def gt_index(gt: Any) -> GtIndex:
     """Image sizes and category ids of a GT given as Dataset, COCO dict or path."""
     from ..dataset import Dataset
+    from ..io.coco import dataset_from_coco, read_coco
 
+    if isinstance(gt, GtIndex):
+        return gt
+    if isinstance(gt, (str, Path)):
+        gt = read_coco(gt)
+    elif isinstance(gt, Mapping):
+        gt = dataset_from_coco(gt, "<gt>")
     if isinstance(gt, Dataset):
-        return _GtIndex(
+        return GtIndex(
             {im.id: (im.height, im.width) for im in gt.images}, frozenset(gt.taxonomy.ids)
         )
-    if isinstance(gt, (str, Path)):
-        from ..io.coco import read_coco
-
-        return gt_index(read_coco(gt))
-    if isinstance(gt, Mapping):
-        try:
-            sizes = {int(im["id"]): (int(im["height"]), int(im["width"])) for im in gt["images"]}
-            cats = frozenset(int(c["id"]) for c in gt["categories"])
-        except (KeyError, TypeError, ValueError):
-            raise LabglassError("GT needs images with id/width/height and categories") from None
-        return _GtIndex(sizes, cats)
     raise TypeError(f"unsupported GT type {type(gt).__name__}")
 
 
@@ -273,6 +230,121 @@ def _as_int(v: Any) -> int | None:
     return None
 
 
+class _Findings:
+    """Findings as they are noted: all counted by ``severity:code``, the first few kept."""
+
+    def __init__(self, max_per_code: int) -> None:
+        self.max_per_code = max_per_code
+        self.stored: list[ResultsFinding] = []
+        self.counts: Counter[str] = Counter()
+
+    def note(
+        self,
+        severity: str,
+        code: str,
+        message: str,
+        index: int | None,
+        image_id: int | None = None,
+        category_id: int | None = None,
+    ) -> None:
+        key = f"{severity}:{code}"
+        self.counts[key] += 1
+        if self.counts[key] <= self.max_per_code:
+            self.stored.append(
+                ResultsFinding(severity, code, message, index, image_id, category_id)
+            )
+
+
+def _check_bbox(bbox: Any) -> list[float] | None:
+    ok = (
+        isinstance(bbox, list)
+        and len(bbox) == 4
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in bbox)
+        and all(math.isfinite(float(v)) for v in bbox)
+        and float(bbox[2]) >= 0
+        and float(bbox[3]) >= 0
+    )
+    return [float(v) for v in bbox] if ok else None
+
+
+def _check_entry(
+    e: Any, i: int, index: GtIndex | None, findings: _Findings
+) -> tuple[dict[str, Any], str] | None:
+    """One entry normalised, and its kind (``mask`` or ``box``); None after noting an error."""
+    note = findings.note
+    if not isinstance(e, dict):
+        note("error", "not_object", f"entry is a {type(e).__name__}, not an object", i)
+        return None
+    img = _as_int(e.get("image_id"))
+    cat = _as_int(e.get("category_id"))
+    if img is None:
+        note("error", "bad_image_id", f"image_id {e.get('image_id')!r} is not an integer", i)
+        return None
+    if index is not None and img not in index.sizes:
+        note("error", "unknown_image_id", f"image_id {img} is not in the GT", i, img, cat)
+        return None
+    if cat is None:
+        msg = f"category_id {e.get('category_id')!r} is not an integer"
+        note("error", "bad_category_id", msg, i, img)
+        return None
+    if index is not None and cat not in index.category_ids:
+        note("error", "unknown_category_id", f"category_id {cat} is not in the GT", i, img, cat)
+        return None
+    score = e.get("score")
+    if isinstance(score, bool) or not isinstance(score, (int, float)):
+        note("error", "bad_score", f"score {score!r} is not a number", i, img, cat)
+        return None
+    score = float(score)
+    if not math.isfinite(score) or not 0.0 <= score <= 1.0:
+        note("error", "bad_score", f"score {score!r} is outside [0, 1]", i, img, cat)
+        return None
+    out: dict[str, Any] = {"image_id": img, "category_id": cat, "score": score}
+    bbox = e.get("bbox")
+    if bbox is not None:
+        checked = _check_bbox(bbox)
+        if checked is None:
+            note("error", "bad_bbox", f"bbox {bbox!r} is not [x, y, w>=0, h>=0]", i, img, cat)
+            return None
+        out["bbox"] = checked
+    seg = e.get("segmentation")
+    if seg is None:
+        if bbox is None:
+            note("error", "no_geometry", "entry has neither segmentation nor bbox", i, img, cat)
+            return None
+        return out, "box"
+    size = None if index is None else index.sizes[img]
+    problem, rle = _normalise_segmentation(seg, size)
+    if problem is not None:
+        note("error", problem[0], problem[1], i, img, cat)
+        return None
+    out["segmentation"] = rle
+    return out, "mask"
+
+
+def duplicate_key(entry: Mapping[str, Any]) -> tuple[Any, ...]:
+    """What makes two normalised entries exact duplicates: image, category, score, geometry."""
+    seg = entry.get("segmentation")
+    geometry = seg["counts"] if seg is not None else tuple(entry.get("bbox") or ())
+    return (entry["image_id"], entry["category_id"], float(entry["score"]), geometry)
+
+
+def drop_exact_duplicates(entries: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], int]:
+    """``entries`` without exact duplicates (the first of each kept) and how many were dropped.
+
+    The validator refuses exact duplicates in a results file (they are almost always a writer's
+    bug); a model can still emit them (two anchors converging on one mask), and they carry
+    nothing but an extra false positive, so scoring one's own predictions keeps one of each.
+    """
+    seen: set[tuple[Any, ...]] = set()
+    kept = []
+    for e in entries:
+        key = duplicate_key(e)
+        if key not in seen:
+            seen.add(key)
+            kept.append(e)
+    return kept, len(entries) - len(kept)
+
+
 def validate_results(
     results: str | Path | Iterable[Any],
     gt: Any,
@@ -283,100 +355,66 @@ def validate_results(
 ) -> ValidatedResults:
     """Validate a COCO results file (path, streamed) or list against the GT; normalise entries.
 
-    Returns every finding (at most ``max_findings_per_code`` stored per code; all are counted in
-    ``finding_counts``) and the valid entries. Callers that score decide whether to
+    ``gt`` is a Dataset, COCO dict, path or :class:`GtIndex`; None checks each entry on its own
+    (ids, score, box, RLE against its own ``size``; polygons then need a GT and are refused), for
+    readers that see the images only later. Returns every finding (at most
+    ``max_findings_per_code`` stored per code; all are counted in ``finding_counts``) and the
+    valid entries. Callers that score decide whether to
     :meth:`~ValidatedResults.raise_for_errors`.
     """
-    index = gt if isinstance(gt, _GtIndex) else gt_index(gt)
+    index = None if gt is None else gt_index(gt)
     source = str(results) if isinstance(results, (str, Path)) else "<results>"
     stream = (
         iter_json_array(results, chunk_size=chunk_size)
         if isinstance(results, (str, Path))
         else iter(results)
     )
-    findings: list[ResultsFinding] = []
-    counts: Counter[str] = Counter()
-
-    def note(sev: str, code: str, msg: str, i: int | None, img=None, cat=None) -> None:
-        key = f"{sev}:{code}"
-        counts[key] += 1
-        if counts[key] <= max_findings_per_code:
-            findings.append(ResultsFinding(sev, code, msg, i, img, cat))
-
+    findings = _Findings(max_findings_per_code)
     entries: list[dict[str, Any]] = []
+    positions: list[int] = []
     seen: dict[tuple, int] = {}
     per_image: Counter[int] = Counter()
     kinds: Counter[str] = Counter()
     n = 0
     for i, e in enumerate(stream):
         n += 1
-        if not isinstance(e, dict):
-            note("error", "not_object", f"entry is a {type(e).__name__}, not an object", i)
+        checked = _check_entry(e, i, index, findings)
+        if checked is None:
             continue
-        img = _as_int(e.get("image_id"))
-        cat = _as_int(e.get("category_id"))
-        if img is None:
-            note("error", "bad_image_id", f"image_id {e.get('image_id')!r} is not an integer", i)
-            continue
-        if img not in index.sizes:
-            note("error", "unknown_image_id", f"image_id {img} is not in the GT", i, img, cat)
-            continue
-        if cat is None:
-            msg = f"category_id {e.get('category_id')!r} is not an integer"
-            note("error", "bad_category_id", msg, i, img)
-            continue
-        if cat not in index.category_ids:
-            note("error", "unknown_category_id", f"category_id {cat} is not in the GT", i, img, cat)
-            continue
-        score = e.get("score")
-        if isinstance(score, bool) or not isinstance(score, (int, float)):
-            note("error", "bad_score", f"score {score!r} is not a number", i, img, cat)
-            continue
-        score = float(score)
-        if not math.isfinite(score) or not 0.0 <= score <= 1.0:
-            note("error", "bad_score", f"score {score!r} is outside [0, 1]", i, img, cat)
-            continue
-        h, w = index.sizes[img]
-        out: dict[str, Any] = {"image_id": img, "category_id": cat, "score": score}
-        bbox = e.get("bbox")
-        if bbox is not None:
-            ok = (
-                isinstance(bbox, list)
-                and len(bbox) == 4
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in bbox)
-                and all(math.isfinite(float(v)) for v in bbox)
-                and float(bbox[2]) >= 0
-                and float(bbox[3]) >= 0
-            )
-            if not ok:
-                note("error", "bad_bbox", f"bbox {bbox!r} is not [x, y, w>=0, h>=0]", i, img, cat)
-                continue
-            out["bbox"] = [float(v) for v in bbox]
-        seg = e.get("segmentation")
-        if seg is None:
-            if bbox is None:
-                note("error", "no_geometry", "entry has neither segmentation nor bbox", i, img, cat)
-                continue
-            kinds["box"] += 1
-            key: tuple = (img, cat, score, tuple(out["bbox"]))
-        else:
-            problem, rle = _normalise_segmentation(seg, h, w)
-            if problem is not None:
-                code, msg = problem
-                note("error", code, msg, i, img, cat)
-                continue
-            out["segmentation"] = rle
-            kinds["mask"] += 1
-            key = (img, cat, score, rle["counts"])
+        out, kind = checked
+        kinds[kind] += 1
+        key = duplicate_key(out)
         if key in seen:
             msg = f"exact duplicate of results[{seen[key]}]"
-            note("error", "duplicate", msg, i, img, cat)
+            findings.note("error", "duplicate", msg, i, out["image_id"], out["category_id"])
             continue
         seen[key] = i
-        per_image[img] += 1
+        per_image[out["image_id"]] += 1
         entries.append(out)
+        positions.append(i)
+    _note_file_findings(findings, kinds, n, index, per_image, max_dets_per_image)
+    return ValidatedResults(
+        entries=entries,
+        findings=findings.stored,
+        n_entries=n,
+        has_masks=kinds["mask"] > 0 or not kinds["box"],
+        source=source,
+        finding_counts=dict(findings.counts),
+        positions=positions,
+    )
+
+
+def _note_file_findings(
+    findings: _Findings,
+    kinds: Counter[str],
+    n: int,
+    index: GtIndex | None,
+    per_image: Counter[int],
+    max_dets_per_image: int,
+) -> None:
+    """Findings about the file as a whole: mixed kinds, empty, images without predictions."""
     if kinds["box"] and kinds["mask"]:
-        note(
+        findings.note(
             "error",
             "mixed_kinds",
             f"{kinds['mask']} entries have a segmentation and {kinds['box']} only a bbox; "
@@ -384,49 +422,55 @@ def validate_results(
             None,
         )
     if n == 0:
-        note("warning", "empty", "the results file has no entries: every GT counts as missed", None)
-    missing = sorted(set(index.sizes) - set(per_image))
+        msg = "the results file has no entries: every GT counts as missed"
+        findings.note("warning", "empty", msg, None)
+    sizes = index.sizes if index is not None else {}
+    missing = sorted(set(sizes) - set(per_image))
     if missing and n:
         shown = ", ".join(str(m) for m in missing[:10])
         more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
-        note(
+        findings.note(
             "warning",
             "missing_images",
-            f"{len(missing)} of {len(index.sizes)} GT images have no prediction "
+            f"{len(missing)} of {len(sizes)} GT images have no prediction "
             f"(image_id {shown}{more}); their GT counts as missed",
             None,
         )
     for img, k in sorted(per_image.items()):
         if k > max_dets_per_image:
-            note(
+            findings.note(
                 "warning",
                 "too_many_detections",
                 f"{k} detections; mAP keeps only the top {max_dets_per_image} per image",
                 None,
                 img,
             )
-    return ValidatedResults(
-        entries=entries,
-        findings=findings,
-        n_entries=n,
-        has_masks=kinds["mask"] > 0 or not kinds["box"],
-        source=source,
-        finding_counts=dict(counts),
-    )
+
+
+def _rle_size(size: Any, *, positive: bool) -> tuple[int, int] | None:
+    if not (isinstance(size, list) and len(size) == 2):
+        return None
+    h, w = _as_int(size[0]), _as_int(size[1])
+    if not (h and w) or (positive and (h < 0 or w < 0)):
+        return None
+    return h, w
 
 
 def _normalise_segmentation(
-    seg: Any, h: int, w: int
+    seg: Any, size: tuple[int, int] | None
 ) -> tuple[tuple[str, str] | None, dict[str, Any]]:
     if isinstance(seg, dict):
-        size = seg.get("size")
+        # against a GT a negative size is reported as a size mismatch
+        own = _rle_size(seg.get("size"), positive=size is None)
         counts = seg.get("counts")
-        if not (isinstance(size, list) and len(size) == 2 and all(_as_int(v) for v in size)):
-            return ("undecodable_rle", f"RLE size {size!r} is not [height, width]"), {}
-        if [int(size[0]), int(size[1])] != [h, w]:
-            return ("mask_size", f"mask size {size} differs from the image's [{h}, {w}]"), {}
+        if own is None:
+            return ("undecodable_rle", f"RLE size {seg.get('size')!r} is not [height, width]"), {}
+        if size is not None and own != size:
+            h, w = size
+            return ("mask_size", f"mask size {seg['size']} differs from the image's [{h}, {w}]"), {}
+        h, w = own
         if isinstance(counts, str):
-            problem = _check_counts_str(counts, h, w)
+            problem = rle_counts_problem(counts, h, w)
             if problem:
                 return ("undecodable_rle", problem), {}
             return None, {"size": [h, w], "counts": counts}
@@ -439,6 +483,9 @@ def _normalise_segmentation(
             return None, mask_ops.uncompressed_to_rle({"size": [h, w], "counts": counts})
         return ("undecodable_rle", "RLE counts must be a string or a list of integers"), {}
     if isinstance(seg, list):
+        if size is None:
+            msg = "a polygon segmentation needs the GT's image size; give an RLE instead"
+            return ("bad_polygon", msg), {}
         polys = []
         for part in seg:
             if (
@@ -451,7 +498,7 @@ def _normalise_segmentation(
             polys.append(mask_ops.as_polygon(part))
         if not polys:
             return ("bad_polygon", "empty polygon list"), {}
-        return None, mask_ops.polygons_to_rle(polys, h, w)
+        return None, mask_ops.polygons_to_rle(polys, *size)
     return ("undecodable_rle", "segmentation must be an RLE dict or a polygon list"), {}
 
 

@@ -1,11 +1,11 @@
 """Fair latency measurement for adapters: warm-up, median and IQR, and the environment.
 
-Protocol (DESIGN.md §4): batch 1, at least 10 warm-up calls that are not timed, then at least 50
-timed calls; report the median and the interquartile range (robust to the occasional scheduler
-hiccup, unlike mean and standard deviation). Time the model alone (forward pass on a prepared
-tensor) and end to end (decode, preprocess, forward, NMS, masks pasted back at native resolution)
-as two separate measurements. On a GPU the callable is synchronised before the clock is read,
-otherwise asynchronous kernel launches would be timed instead of the work.
+Protocol (docs/metrics.md, "Speed"): batch 1, at least 10 warm-up calls that are not timed, then
+at least 50 timed calls; report the median and the interquartile range (robust to the occasional
+scheduler hiccup, unlike mean and standard deviation). Time the model alone (forward pass on a
+prepared tensor) and end to end (decode, preprocess, forward, NMS, masks pasted back at native
+resolution) as two separate measurements. On a GPU the callable is synchronised before the clock
+is read, otherwise asynchronous kernel launches would be timed instead of the work.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The authors' "BAM": an edge-guided spatial gate, out = proj(X) * (1 + sigmoid(conv3x3(A))).
 
-Not Park et al.'s Bottleneck Attention Module: there is no channel attention (spec §1.4). The
-attention map A is the edge branch's 32-channel feature at X's resolution (p2..p5, searched in
-that order). Parameters: C*C + C (projection) + 9*32 + 1 (gate) = C^2 + C + 289.
+Not Park et al.'s Bottleneck Attention Module: there is no channel attention (docs/authors_code.md
+§1.4). The attention map A is the edge branch's 32-channel feature at X's resolution (p2..p5,
+searched in that order). Parameters: C*C + C (projection) + 9*32 + 1 (gate) = C^2 + C + 289.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The edge branch: multi-scale fusion, ASPP-lite, separable refinement, edge head, attention.
 
-``EdgeBranch`` is the authors' module (spec §1.3): inputs are the stride-2 convs feeding each C3
-(strides 4/8/16/32), reduced to 64 channels with ReLU (not SiLU), fused at stride 4, ASPP with
-dilations 1/3/5 plus image pooling at stride 4, two separable convs, a 1x1 edge head with
+``EdgeBranch`` is the authors' module (docs/authors_code.md §1.3): inputs are the stride-2 convs
+feeding each C3 (strides 4/8/16/32), reduced to 64 channels with ReLU (not SiLU), fused at stride 4,
+ASPP with dilations 1/3/5 plus image pooling at stride 4, two separable convs, a 1x1 edge head with
 sigmoid, and 32-channel attention features for p2..p5.
 
 ``EdgeBranchLite`` is this project's redesign (config ``full-lite``): the ASPP, which costs about

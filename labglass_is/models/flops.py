@@ -1,6 +1,6 @@
 """Parameter and FLOP counts, measured (not estimated from a table).
 
-Parameters are ``sum(p.numel())`` over the module (DESIGN.md §4). FLOPs come from
+Parameters are ``sum(p.numel())`` over the module (docs/metrics.md, Speed). FLOPs come from
 ``torch.utils.flop_counter.FlopCounterMode`` on one batch-1 eval forward at the stated size;
 the counter reports 2 FLOPs per multiply-add for convolutions and matmuls and does not count
 element-wise ops, pooling or interpolation. Counting runs on the ``meta`` device, so it costs no

@@ -1,6 +1,6 @@
 """YOLOv5 building blocks: Conv (conv + BN + SiLU), Bottleneck, C3 (optionally + SimAM), SPPF.
 
-Channel and repeat rules follow YOLOv5 (spec/reference_implementation.md §1.1); every BN uses
+Channel and repeat rules follow YOLOv5 (docs/authors_code.md §1.1); every BN uses
 YOLOv5's eps=1e-3 / momentum=0.03 so that trained statistics behave like the reference.
 """
 

@@ -1,4 +1,4 @@
-"""The YOLOv5-Seg loss plus the Dice edge loss (spec §2), every weight configurable.
+"""YOLOv5-Seg loss plus the Dice edge loss (docs/authors_code.md §2), every weight configurable.
 
 Targets come as ``(n, 6)`` rows ``[image_index, class_index, cx, cy, w, h]`` (normalised to the
 input) with one mask per row, ``(n, H/4, W/4)`` (non-overlap masks, so a row's mask is its own;

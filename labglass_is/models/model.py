@@ -1,8 +1,8 @@
 """The edge-aware YOLOv5-Seg network, assembled from a :class:`ModelConfig` and a size.
 
-Layer numbers in comments refer to the authors' yaml (spec §1.2) so the two can be read side by
-side. Without ``p2_neck`` the neck is stock YOLOv5-Seg (yolov5s-seg.yaml); with it, an extra
-top-down level reaches stride 4 and an extra bottom-up step comes back; detection always stays
+Layer numbers in comments refer to the authors' yaml (docs/authors_code.md §1.2) so the two can be
+read side by side. Without ``p2_neck`` the neck is stock YOLOv5-Seg (yolov5s-seg.yaml); with it, an
+extra top-down level reaches stride 4 and an extra bottom-up step comes back; detection always stays
 on strides 8/16/32 and the protos always come from the stride-8 head input.
 """
 

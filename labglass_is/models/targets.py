@@ -1,9 +1,9 @@
 """Edge labels from instance masks: the authors' recipe and a clean contour.
 
-``reference`` (spec §3): per instance a 3x3 morphological gradient (dilate - erode, a 2-px band
-straddling the boundary) at the input resolution, the union over instances, then
-``cv2.resize`` by 1/ratio with INTER_LINEAR on 0/1 data. The resize point-samples the thin band,
-so the label is fragmented (a vertical 8-px rod keeps about a quarter of its contour).
+``reference`` (docs/authors_code.md §3): per instance a 3x3 morphological gradient (dilate - erode,
+a 2-px band straddling the boundary) at the input resolution, the union over instances, then
+``cv2.resize`` by 1/ratio with INTER_LINEAR on 0/1 data. The resize point-samples the thin band, so
+the label is fragmented (a vertical 8-px rod keeps about a quarter of its contour).
 
 ``contour``: the inner boundary (mask minus its 3x3 erosion) at the input resolution,
 max-pooled onto the target grid, so every target cell that contains a boundary pixel is an edge:

@@ -34,6 +34,7 @@ from ..io.coco import read_coco
 from .checkpoint import read_checkpoint, save_checkpoint, taxonomy_to_dict
 from .data import AugmentConfig, SegDataset, collate, file_sha256
 from .ddp import DistInfo, any_rank, barrier, cleanup_distributed, setup_distributed, shard_indices
+from .evaluate import fitness as val_fitness
 from .evaluate import validate
 from .loss import LossWeights, SegLoss
 from .model import EdgeYOLO, build_model
@@ -253,12 +254,12 @@ def plot_results(run_dir: Path, rows: list[dict[str, Any]]) -> Path | None:
     axes[0].set(title="training loss (mean per step)", xlabel="epoch", yscale="log")
     axes[0].legend(fontsize=8)
     plotted = False
-    for k in ("mask_map50", "mask_map", "box_map50", "box_map", "bf", "slender_bf"):
+    for k in ("mAP50", "mAP50_95", "box_mAP50", "box_mAP50_95", "BF", "slender_BF"):
         pts = [(r["epoch"], r[k]) for r in rows if r.get(k) not in (None, "")]
         if pts:
             axes[1].plot(*zip(*pts), label=k, marker=".")
             plotted = True
-    axes[1].set(title="validation", xlabel="epoch", ylim=(0, 1))
+    axes[1].set(title="validation (percent)", xlabel="epoch", ylim=(0, 100))
     if plotted:
         axes[1].legend(fontsize=8)
     fig.tight_layout()
@@ -498,7 +499,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             fitness = -row["train_total"]
             if scored:
                 eval_model = ema.ema if ema is not None else model
-                metrics = validate(
+                headline = validate(
                     eval_model,
                     val_ds,
                     cfg.val_images or cfg.images,
@@ -508,8 +509,8 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
                     max_det=cfg.max_det,
                     device=str(device),
                 )
-                row.update(metrics)
-                fitness = metrics["fitness"]
+                fitness = val_fitness(headline)
+                row.update(headline.to_dict(), fitness=fitness)
             # Without a validation set "best" is the lowest training loss among saved epochs.
             candidate = scored if val_ds is not None else (periodic or not finished)
             improved = candidate and fitness > best_fitness

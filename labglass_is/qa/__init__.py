@@ -1,4 +1,4 @@
-"""Rerun recordings for annotation and prediction QA (``labglass qa``, issue 9).
+"""Rerun recordings for annotation and prediction QA (``labglass qa``).
 
 ``build_qa_recording(ds, images_dir, out, ...) -> QAReport`` writes the recording(s);
 ``read_recording(path)`` / ``verify_recordings(paths)`` read them back with Rerun's own loader.

@@ -7,7 +7,6 @@ is wrong, so that ``labglass qa`` fails in one line before it writes anything.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -18,6 +17,7 @@ import numpy as np
 from .. import masks as mask_ops
 from ..dataset import Dataset, Image
 from ..errors import LabglassError
+from ..frames import read_manifest
 from ..io._common import read_json
 from ..predictions import InstancePredictions
 
@@ -225,41 +225,6 @@ class FrameTime:
     timestamp_s: float | None
 
 
-def _manifest_rows(path: Path) -> list[dict[str, Any]]:
-    """Rows of a frames manifest (``labglass frames``' manifest.jsonl), one JSON object a line."""
-    try:
-        from ..frames import read_manifest  # helper C's reader, the format's owner
-    except ImportError:
-        read_manifest = None
-    if read_manifest is not None:
-        try:
-            entries = read_manifest(path)
-        except LabglassError:
-            raise
-        except FileNotFoundError:
-            raise LabglassError("file not found", path=path) from None
-        rows = []
-        for e in entries:
-            rows.append(e if isinstance(e, dict) else dict(vars(e)))
-        return rows
-    rows = []
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise LabglassError("file not found", path=path) from None
-    for n, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            raise LabglassError("not a JSON object", path=path, record=f"line {n}") from None
-        if not isinstance(row, dict):
-            raise LabglassError("not a JSON object", path=path, record=f"line {n}")
-        rows.append(row)
-    return rows
-
-
 def frame_times(ds: Dataset, manifest: str | Path | None = None) -> dict[int, FrameTime]:
     """Video id, frame index and timestamp per image: from the manifest, else the provenance.
 
@@ -279,25 +244,11 @@ def frame_times(ds: Dataset, manifest: str | Path | None = None) -> dict[int, Fr
     for img in ds.images:
         for key in _name_keys(img.file_name):
             by_name.setdefault(key, img.id)
-    for n, row in enumerate(_manifest_rows(path), start=1):
-        file = row.get("file") or row.get("file_name")
-        if not file:
+    for n, entry in enumerate(read_manifest(path), start=1):
+        if not entry.file:
             raise LabglassError("manifest row has no 'file'", path=path, record=f"line {n}")
-        iid = next((by_name[k] for k in _name_keys(str(file)) if k in by_name), None)
+        iid = next((by_name[k] for k in _name_keys(entry.file) if k in by_name), None)
         if iid is None:
             continue  # frames the dataset dropped (or not annotated yet)
-        try:
-            fi = row.get("frame_index")
-            ts = row.get("timestamp_s")
-            out[iid] = FrameTime(
-                video_id=None if row.get("video_id") is None else str(row["video_id"]),
-                frame_index=None if fi is None else int(fi),
-                timestamp_s=None if ts is None else float(ts),
-            )
-        except (TypeError, ValueError):
-            raise LabglassError(
-                "frame_index must be an integer and timestamp_s a number",
-                path=path,
-                record=f"line {n}",
-            ) from None
+        out[iid] = FrameTime(entry.video_id, entry.frame_index, entry.timestamp_s)
     return out

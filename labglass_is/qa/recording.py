@@ -1,4 +1,4 @@
-"""Build the annotation / prediction QA recording(s) of a dataset (issue 9, ``labglass qa``).
+"""Build the annotation / prediction QA recording(s) of a dataset (``labglass qa``).
 
 One pass over the frames in the chosen order writes one or more ``.rrd`` files: every frame is
 logged and forgotten (only per-frame numbers are kept), and beyond ``max_frames`` frames the
@@ -17,7 +17,8 @@ import contextlib
 import os
 import sys
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,8 @@ from tqdm import tqdm
 
 from ..dataset import Dataset, Image
 from ..errors import LabglassError
+from ..predictions import InstancePredictions
+from ..taxonomy import Taxonomy
 from . import entities as E
 from .annotation_context import annotation_context
 from .blueprint import default_blueprint
@@ -208,14 +211,311 @@ def _pred_centroids(
     return mask_centroids(pred.masks[idx]), [int(pred.category_ids[i]) for i in idx], keys
 
 
-def _add_rays(
-    rays: SceneRays, origins: np.ndarray, dirs: np.ndarray, owners: list[int], image_id: int
+@dataclass(frozen=True)
+class QASettings:
+    """How the frames are ordered, scored, drawn and split into parts."""
+
+    sort: str = "dataset"
+    max_frames: int = DEFAULT_MAX_FRAMES
+    score_threshold: float = 0.25
+    iou_threshold: float = 0.5
+    bf_tolerance: float = 2.0
+    edge_kind: str = "contour"
+    edge_ratio: int = 4
+    progress: bool = True
+
+
+@dataclass
+class QAInputs:
+    """The dataset and everything shown with it, loaded and checked."""
+
+    ds: Dataset
+    images_dir: Path | None
+    preds: PredictionSource | None
+    frame_findings: dict[int, list[QAFinding]]
+    dataset_findings: list[QAFinding]
+    times: dict[int, FrameTime]
+    views: list[SceneView]
+    posed: dict[int, tuple[SceneView, int]]  # image id -> (scene, frame index)
+
+    @property
+    def taxonomy(self) -> Taxonomy:
+        return self.ds.taxonomy
+
+
+@dataclass
+class FirstPass:
+    """What ordering and the 3D view need before any frame is logged: the frame scores, and
+    per scene id the GT and predicted rays and the object centroids triangulated from them."""
+
+    scores: dict[int, FrameScore]
+    gt_rays: dict[str, SceneRays]
+    pred_rays: dict[str, SceneRays]
+    gt_points: dict[str, dict[int, np.ndarray]]
+    pred_points: dict[str, dict[int, np.ndarray]]
+
+    @property
+    def frame_bf(self) -> dict[int, float | None]:
+        return {iid: s.bf for iid, s in self.scores.items()}
+
+
+@dataclass
+class LogCursor:
+    """What logging carries from frame to frame: the report so far and the scene last entered."""
+
+    report: QAReport
+    scene_summaries: dict[str, dict[str, Any]] = field(default_factory=dict)
+    current_scene: str | None = None
+
+
+def check_request(
+    ds: Dataset, images_dir: Path | None, settings: QASettings, has_predictions: bool
 ) -> None:
+    """Refuse, before anything is read or written, a request that cannot give a recording."""
+    if settings.sort not in SORT_CHOICES:
+        raise LabglassError(
+            f"unknown sort {settings.sort!r}; expected one of {', '.join(SORT_CHOICES)}"
+        )
+    if settings.max_frames < 1:
+        raise LabglassError(f"max_frames must be >= 1, got {settings.max_frames}")
+    if images_dir is not None and not images_dir.is_dir():
+        raise LabglassError("image folder not found", path=images_dir)
+    if images_dir is not None and not any(
+        (images_dir / im.file_name).is_file() for im in ds.images
+    ):
+        raise LabglassError(
+            f"none of the dataset's {len(ds.images)} image files is in this folder "
+            f"(first expected: {ds.images[0].file_name})"
+            if ds.images
+            else "no images",
+            path=images_dir,
+        )
+    if settings.sort == "worst-bf" and not has_predictions:
+        raise LabglassError("--sort worst-bf needs predictions (--pred RESULTS.json)")
+    if not ds.images:
+        raise LabglassError("the dataset has no images: nothing to show")
+
+
+def load_inputs(
+    ds: Dataset,
+    images_dir: Path | None,
+    *,
+    predictions: PredictionsLike | PredictionSource | None,
+    scenes: Sequence[str | Path | SceneView],
+    estimates: Mapping[str, str | Path | Sequence[Estimate]],
+    findings: str | Path | Iterable[Any] | None,
+    manifest: str | Path | None,
+) -> QAInputs:
+    """Read predictions, findings, the manifest, scenes and geometry results; tie them to the
+    dataset's frames."""
+    preds: PredictionSource | None
+    if predictions is None or isinstance(predictions, PredictionSource):
+        preds = predictions
+    else:
+        preds = load_predictions(predictions, ds)
+    found = load_findings(findings) if findings is not None else []
+    frame_findings, dataset_findings = attach_findings(found, ds)
+    times = frame_times(ds, manifest)
+    views = [s if isinstance(s, SceneView) else load_scene(s, ds.taxonomy) for s in scenes]
+    _attach_estimates(views, estimates, ds.taxonomy)
+    posed = index_scenes(views, ds) if views else {}
+    if views and not posed:
+        raise LabglassError(
+            "no image matches a scene frame (images need provenance scene_id/video_id and "
+            "frame_index that the scene files list)"
+        )
+    return QAInputs(ds, images_dir, preds, frame_findings, dataset_findings, times, views, posed)
+
+
+def first_pass(inputs: QAInputs, settings: QASettings) -> FirstPass:
+    """Score every frame that has predictions and collect the rays of every posed frame."""
+    preds, posed = inputs.preds, inputs.posed
+    scores: dict[int, FrameScore] = {}
+    gt_rays: dict[str, SceneRays] = {v.scene_id: SceneRays() for v in inputs.views}
+    pred_rays: dict[str, SceneRays] = {v.scene_id: SceneRays() for v in inputs.views}
+    if preds is not None or posed:
+        frames = tqdm(
+            inputs.ds.images, desc="qa: scoring", disable=not settings.progress, file=sys.stderr
+        )
+        for img in frames:
+            if preds is None and img.id not in posed:
+                continue
+            if preds is not None:
+                scores[img.id] = score_frame(
+                    img,
+                    preds.for_matching(img),
+                    score_threshold=settings.score_threshold,
+                    iou_threshold=settings.iou_threshold,
+                    tolerance=settings.bf_tolerance,
+                )
+            if img.id in posed:
+                view, fi = posed[img.id]
+                T = view.poses[fi]
+                uv, cats, keys = _gt_centroids(img, GroundTruth.of(img))
+                _add_frame_rays(gt_rays[view.scene_id], view, T, uv, cats, keys, img.id)
+                if preds is not None:
+                    uv, cats, keys = _pred_centroids(img, preds.for_image(img), scores[img.id])
+                    _add_frame_rays(pred_rays[view.scene_id], view, T, uv, cats, keys, img.id)
+    return FirstPass(
+        scores=scores,
+        gt_rays=gt_rays,
+        pred_rays=pred_rays,
+        gt_points={v.scene_id: triangulate_objects(v, gt_rays[v.scene_id]) for v in inputs.views},
+        pred_points={
+            v.scene_id: triangulate_objects(v, pred_rays[v.scene_id]) for v in inputs.views
+        },
+    )
+
+
+def _add_frame_rays(
+    rays: SceneRays,
+    view: SceneView,
+    T: np.ndarray,
+    uv: np.ndarray,
+    category_ids: list[int],
+    keys: list[str | None],
+    image_id: int,
+) -> None:
+    """Add the rays through ``uv`` seen from pose ``T``, each assigned to its scene object."""
+    origins, dirs = frame_rays(view, T, uv)
+    owners = assign_to_objects(view, T, uv, category_ids, keys)
     for o, d, j in zip(origins, dirs, owners):
         rays.origins.append(o)
         rays.directions.append(d)
         rays.object_index.append(j)
         rays.image_ids.append(image_id)
+
+
+def log_frame_2d(
+    rec,
+    img: Image,
+    position: int,
+    inputs: QAInputs,
+    first: FirstPass,
+    settings: QASettings,
+    report: QAReport,
+) -> tuple[GroundTruth, InstancePredictions | None, FrameScore | None]:
+    """Log one frame's image, annotations, predictions, findings and summary; return its GT,
+    predictions (None without) and score for the 3D view."""
+    images_dir, taxonomy = inputs.images_dir, inputs.taxonomy
+    ft = inputs.times.get(img.id)
+    _set_frame_time(rec, position, img, ft)
+    image_found = images_dir is not None and log_image(rec, images_dir / img.file_name)
+    if images_dir is not None and not image_found:
+        report.missing_images.append(img.file_name)
+    if not image_found:
+        _clear_image(rec)
+    gt = GroundTruth.of(img)
+    log_ground_truth(
+        rec, img, gt, taxonomy, edge_kind=settings.edge_kind, edge_ratio=settings.edge_ratio
+    )
+    score = first.scores.get(img.id)
+    pred = None
+    if inputs.preds is not None and score is not None:
+        pred = inputs.preds.for_image(img)
+        log_predictions(rec, img, pred, score, taxonomy)
+        report.n_predictions_shown += len(pred) - len(score.below_threshold)
+        report.n_matched += len(score.matches)
+        report.n_false_positives += len(score.false_positives)
+        report.n_misses += len(score.misses)
+        if score.bf is not None:
+            rec.log(E.METRICS_BF, _scalar(score.bf))
+    elif inputs.preds is not None:
+        clear_predictions(rec)
+    fs = inputs.frame_findings.get(img.id, [])
+    for f in fs:
+        rec.log(E.FINDINGS, _text_log(f))
+    if images_dir is not None and not image_found:
+        missing = QAFinding(
+            "error", "image_missing", f"{images_dir / img.file_name} is missing or unreadable"
+        )
+        rec.log(E.FINDINGS, _text_log(missing))
+    doc = _frame_document(
+        img, ft, score, fs, position, images_dir is None or image_found, settings.bf_tolerance
+    )
+    rec.log(E.FRAME_INFO, _document(doc))
+    return gt, pred, score
+
+
+def log_frame_3d(
+    rec,
+    img: Image,
+    gt: GroundTruth,
+    pred: InstancePredictions | None,
+    score: FrameScore | None,
+    inputs: QAInputs,
+    first: FirstPass,
+    cursor: LogCursor,
+) -> None:
+    """Log one frame's camera and rays; the first frame of a scene also logs the scene."""
+    taxonomy = inputs.taxonomy
+    if img.id not in inputs.posed:
+        if inputs.posed:
+            clear_camera(rec)
+            cursor.current_scene = None
+        return
+    view, fi = inputs.posed[img.id]
+    T = view.poses[fi]
+    if view.scene_id != cursor.current_scene:
+        summary = log_scene(
+            rec,
+            view,
+            first.gt_rays[view.scene_id],
+            first.gt_points[view.scene_id],
+            taxonomy,
+            first.pred_points[view.scene_id] if inputs.preds is not None else None,
+        )
+        cursor.scene_summaries.setdefault(view.scene_id, summary)
+        cursor.current_scene = view.scene_id
+    log_camera(rec, view, T)
+    uv, cats, keys = _gt_centroids(img, gt)
+    log_frame_rays(rec, view, T, uv, cats, taxonomy, keys)
+    if pred is not None and score is not None:
+        uv, cats, keys = _pred_centroids(img, pred, score)
+        log_frame_rays(
+            rec, view, T, uv, cats, taxonomy, keys,
+            entity=E.FRAME_PRED_RAYS, color=PRED_ESTIMATE_COLOR,
+        )  # fmt: skip
+    cursor.report.frames_in_3d += 1
+
+
+def write_part(
+    part: int,
+    path: Path,
+    chunk: list[Image],
+    inputs: QAInputs,
+    first: FirstPass,
+    settings: QASettings,
+    cursor: LogCursor,
+    on_frame: Callable[[], None],
+) -> None:
+    """Write one recording file: the frames of ``chunk``, which start at ``part * max_frames``
+    in the recording's order. An interrupted part leaves no file behind."""
+    rec, tmp = _open_part(
+        path,
+        part,
+        has_3d=bool(inputs.posed),
+        has_predictions=inputs.preds is not None,
+        taxonomy=inputs.taxonomy,
+    )
+    try:
+        for f in inputs.dataset_findings:
+            rec.log(f"{E.FINDINGS}/dataset", _text_log(f), static=True)
+        cursor.current_scene = None  # each part is a recording of its own, with its own scenes
+        for k, img in enumerate(chunk):
+            position = part * settings.max_frames + k
+            gt, pred, score = log_frame_2d(
+                rec, img, position, inputs, first, settings, cursor.report
+            )
+            log_frame_3d(rec, img, gt, pred, score, inputs, first, cursor)
+            on_frame()
+        _close_part(rec, tmp, path)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            rec.disconnect()
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
 
 
 def build_qa_recording(
@@ -253,195 +553,49 @@ def build_qa_recording(
     ``images_dir=None`` draws the annotations alone.
     """
     images_dir = None if images_dir is None else Path(images_dir)
-    out = Path(out)
-    sort = sort or "dataset"
-    if sort not in SORT_CHOICES:
-        raise LabglassError(f"unknown sort {sort!r}; expected one of {', '.join(SORT_CHOICES)}")
-    if max_frames < 1:
-        raise LabglassError(f"max_frames must be >= 1, got {max_frames}")
-    if images_dir is not None and not images_dir.is_dir():
-        raise LabglassError("image folder not found", path=images_dir)
-    if images_dir is not None and not any(
-        (images_dir / im.file_name).is_file() for im in ds.images
-    ):
-        raise LabglassError(
-            f"none of the dataset's {len(ds.images)} image files is in this folder "
-            f"(first expected: {ds.images[0].file_name})"
-            if ds.images
-            else "no images",
-            path=images_dir,
-        )
-    if sort == "worst-bf" and predictions is None:
-        raise LabglassError("--sort worst-bf needs predictions (--pred RESULTS.json)")
-    if not ds.images:
-        raise LabglassError("the dataset has no images: nothing to show")
-    taxonomy = ds.taxonomy
-
-    preds: PredictionSource | None
-    if predictions is None or isinstance(predictions, PredictionSource):
-        preds = predictions
-    else:
-        preds = load_predictions(predictions, ds)
-    found = load_findings(findings) if findings is not None else []
-    frame_findings, dataset_findings = attach_findings(found, ds)
-    times = frame_times(ds, manifest)
-    views = [s if isinstance(s, SceneView) else load_scene(s, taxonomy) for s in (scenes or [])]
-    _attach_estimates(views, estimates or {}, taxonomy)
-    posed = index_scenes(views, ds) if views else {}
-    if views and not posed:
-        raise LabglassError(
-            "no image matches a scene frame (images need provenance scene_id/video_id and "
-            "frame_index that the scene files list)"
-        )
-
-    # Pass 1 (only what ordering and the 3D view need): frame scores and GT rays per scene.
-    scores: dict[int, FrameScore] = {}
-    scene_rays: dict[str, SceneRays] = {v.scene_id: SceneRays() for v in views}
-    pred_rays: dict[str, SceneRays] = {v.scene_id: SceneRays() for v in views}
-    if preds is not None or posed:
-        for img in tqdm(ds.images, desc="qa: scoring", disable=not progress, file=sys.stderr):
-            if preds is None and img.id not in posed:
-                continue
-            if preds is not None:
-                scores[img.id] = score_frame(
-                    img,
-                    preds.for_matching(img),
-                    score_threshold=score_threshold,
-                    iou_threshold=iou_threshold,
-                    tolerance=bf_tolerance,
-                )
-            if img.id in posed:
-                view, fi = posed[img.id]
-                uv, cats, keys = _gt_centroids(img, GroundTruth.of(img))
-                T = view.poses[fi]
-                origins, dirs = frame_rays(view, T, uv)
-                owners = assign_to_objects(view, T, uv, cats, keys)
-                _add_rays(scene_rays[view.scene_id], origins, dirs, owners, img.id)
-                if preds is not None:
-                    uv, cats, keys = _pred_centroids(img, preds.for_image(img), scores[img.id])
-                    origins, dirs = frame_rays(view, T, uv)
-                    owners = assign_to_objects(view, T, uv, cats, keys)
-                    _add_rays(pred_rays[view.scene_id], origins, dirs, owners, img.id)
-    triangulated = {v.scene_id: triangulate_objects(v, scene_rays[v.scene_id]) for v in views}
-    triangulated_pred = {v.scene_id: triangulate_objects(v, pred_rays[v.scene_id]) for v in views}
-    frame_bf = {iid: s.bf for iid, s in scores.items()}
-    ordered = _order(ds.images, sort, frame_bf, frame_findings)
-
-    paths = part_paths(out, len(ordered), max_frames)
-    report = QAReport(
-        paths=paths,
-        n_frames=len(ordered),
-        order=[im.id for im in ordered],
-        sort=sort,
-        frame_bf=frame_bf,
-        n_findings_on_frames=sum(len(v) for v in frame_findings.values()),
-        n_findings_dataset=len(dataset_findings),
-        bf_tolerance=bf_tolerance,
+    settings = QASettings(
+        sort=sort or "dataset",
+        max_frames=max_frames,
         score_threshold=score_threshold,
+        iou_threshold=iou_threshold,
+        bf_tolerance=bf_tolerance,
+        edge_kind=edge_kind,
+        edge_ratio=edge_ratio,
+        progress=progress,
     )
-    scene_summaries: dict[str, dict[str, Any]] = {}
-    has_3d = bool(posed)
-    bar = tqdm(total=len(ordered), desc="qa: logging", disable=not progress, file=sys.stderr)
-    for part, path in enumerate(paths):
-        chunk = ordered[part * max_frames : (part + 1) * max_frames]
-        rec, tmp = _open_part(
-            path, part, has_3d=has_3d, has_predictions=preds is not None, taxonomy=taxonomy
+    check_request(ds, images_dir, settings, has_predictions=predictions is not None)
+    inputs = load_inputs(
+        ds,
+        images_dir,
+        predictions=predictions,
+        scenes=scenes or [],
+        estimates=estimates or {},
+        findings=findings,
+        manifest=manifest,
+    )
+    first = first_pass(inputs, settings)
+    ordered = _order(ds.images, settings.sort, first.frame_bf, inputs.frame_findings)
+    paths = part_paths(Path(out), len(ordered), settings.max_frames)
+    cursor = LogCursor(
+        QAReport(
+            paths=paths,
+            n_frames=len(ordered),
+            order=[im.id for im in ordered],
+            sort=settings.sort,
+            frame_bf=first.frame_bf,
+            n_findings_on_frames=sum(len(v) for v in inputs.frame_findings.values()),
+            n_findings_dataset=len(inputs.dataset_findings),
+            bf_tolerance=bf_tolerance,
+            score_threshold=score_threshold,
         )
-        try:
-            for f in dataset_findings:
-                rec.log(f"{E.FINDINGS}/dataset", _text_log(f), static=True)
-            current_scene: str | None = None
-            for k, img in enumerate(chunk):
-                position = part * max_frames + k
-                ft = times.get(img.id)
-                _set_frame_time(rec, position, img, ft)
-                image_found = images_dir is not None and log_image(rec, images_dir / img.file_name)
-                if images_dir is not None and not image_found:
-                    report.missing_images.append(img.file_name)
-                if not image_found:
-                    _clear_image(rec)
-                gt = GroundTruth.of(img)
-                log_ground_truth(rec, img, gt, taxonomy, edge_kind=edge_kind, edge_ratio=edge_ratio)
-                score = scores.get(img.id)
-                if preds is not None and score is not None:
-                    pred = preds.for_image(img)
-                    log_predictions(rec, img, pred, score, taxonomy)
-                    n_shown = len(pred) - len(score.below_threshold)
-                    report.n_predictions_shown += n_shown
-                    report.n_matched += len(score.matches)
-                    report.n_false_positives += len(score.false_positives)
-                    report.n_misses += len(score.misses)
-                    if score.bf is not None:
-                        rec.log(E.METRICS_BF, _scalar(score.bf))
-                elif preds is not None:
-                    clear_predictions(rec)
-                fs = frame_findings.get(img.id, [])
-                for f in fs:
-                    rec.log(E.FINDINGS, _text_log(f))
-                if images_dir is not None and not image_found:
-                    rec.log(
-                        E.FINDINGS,
-                        _text_log(
-                            QAFinding(
-                                "error",
-                                "image_missing",
-                                f"{images_dir / img.file_name} is missing or unreadable",
-                            )
-                        ),
-                    )
-                rec.log(
-                    E.FRAME_INFO,
-                    _document(
-                        _frame_document(
-                            img,
-                            ft,
-                            score,
-                            fs,
-                            position,
-                            images_dir is None or image_found,
-                            bf_tolerance,
-                        )
-                    ),
-                )
-                if img.id in posed:
-                    view, fi = posed[img.id]
-                    T = view.poses[fi]
-                    if view.scene_id != current_scene:
-                        summ = log_scene(
-                            rec,
-                            view,
-                            scene_rays[view.scene_id],
-                            triangulated[view.scene_id],
-                            taxonomy,
-                            triangulated_pred[view.scene_id] if preds is not None else None,
-                        )
-                        scene_summaries.setdefault(view.scene_id, summ)
-                        current_scene = view.scene_id
-                    log_camera(rec, view, T)
-                    uv, cats, keys = _gt_centroids(img, gt)
-                    log_frame_rays(rec, view, T, uv, cats, taxonomy, keys)
-                    if preds is not None and score is not None:
-                        uv, cats, keys = _pred_centroids(img, pred, score)
-                        log_frame_rays(
-                            rec, view, T, uv, cats, taxonomy, keys,
-                            entity=E.FRAME_PRED_RAYS, color=PRED_ESTIMATE_COLOR,
-                        )  # fmt: skip
-                    report.frames_in_3d += 1
-                elif has_3d:
-                    clear_camera(rec)
-                    current_scene = None
-                bar.update(1)
-            _close_part(rec, tmp, path)
-        except BaseException:
-            with contextlib.suppress(Exception):
-                rec.disconnect()
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            bar.close()
-            raise
-    bar.close()
-    report.scenes = list(scene_summaries.values())
-    return report
+    )
+    n = settings.max_frames
+    with tqdm(total=len(ordered), desc="qa: logging", disable=not progress, file=sys.stderr) as bar:
+        for part, path in enumerate(paths):
+            chunk = ordered[part * n : (part + 1) * n]
+            write_part(part, path, chunk, inputs, first, settings, cursor, lambda: bar.update(1))
+    cursor.report.scenes = list(cursor.scene_summaries.values())
+    return cursor.report
 
 
 def _attach_estimates(

@@ -29,6 +29,7 @@ import numpy as np
 from ..dataset import Dataset, Image
 from ..errors import LabglassError
 from ..geometry.camera import Intrinsics, project
+from ..synth.scene_file import read_scene
 from ..taxonomy import Taxonomy
 from . import entities as E
 
@@ -178,23 +179,11 @@ def scene_view_from_record(
 
 
 def load_scene(path: str | Path, taxonomy: Taxonomy) -> SceneView:
-    """Read one scene file with the synthetic-scene package's reader, or as plain JSON."""
+    """Read one scene file of the synthetic benchmark (:func:`labglass_is.synth.read_scene`)."""
     path = Path(path)
     if not path.is_file():
         raise LabglassError("scene file not found", path=path)
-    try:
-        from ..synth import read_scene  # the format's owner
-    except ImportError:
-        read_scene = None
-    if read_scene is not None:
-        return scene_view_from_record(read_scene(path), taxonomy, path)
-    import json
-
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise LabglassError(f"not valid JSON (line {exc.lineno})", path=path) from None
-    return scene_view_from_record(doc, taxonomy, path)
+    return scene_view_from_record(read_scene(path), taxonomy, path)
 
 
 def scene_key(image: Image) -> tuple[str | None, int | None]:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +42,7 @@ from ..taxonomy import Taxonomy, default_taxonomy
 from .meshes import build_mesh, export_mesh
 from .render import RenderedFrame, render_frame
 from .scene import Scene, make_scene
-from .scene_file import frame_object_stats, write_scene
+from .scene_file import FrameObjectRecord, frame_object_stats, write_scene
 from .trajectory import arc_trajectory, default_start_pose, free_trajectory, grid_trajectory
 
 TRAJECTORIES = ("grid", "arc", "free")
@@ -201,6 +202,263 @@ def _encode(image: np.ndarray, ext: str, path: Path) -> bytes:
     return buf.tobytes()
 
 
+@dataclass(frozen=True)
+class BenchmarkSpec:
+    """The arguments of one :func:`render_benchmark` call (a bad one raises LabglassError)."""
+
+    root: Path
+    n_scenes: int
+    frames_per_scene: int
+    seed: int
+    fmt: str
+    video: bool
+    trajectory: str
+    intr: Intrinsics
+    image_ext: str
+    min_visible_px: int
+    max_objects: int
+    taxonomy: Taxonomy
+    sheet_frames: int
+    amodal: bool
+
+    def __post_init__(self) -> None:
+        if self.fmt not in ("labelme", "coco"):
+            raise LabglassError(f"format must be 'labelme' or 'coco', got {self.fmt!r}")
+        if self.trajectory != "mixed" and self.trajectory not in TRAJECTORIES:
+            raise LabglassError(
+                f"unknown trajectory {self.trajectory!r}; choose mixed, grid, arc, free"
+            )
+        if self.n_scenes < 1 or self.frames_per_scene < 1:
+            raise LabglassError("n_scenes and frames_per_scene must be >= 1")
+        if self.max_objects < 1:
+            raise LabglassError(f"max_objects must be >= 1, got {self.max_objects}")
+        if self.image_ext not in (".jpg", ".png"):
+            raise LabglassError(f"image extension must be .jpg or .png, got {self.image_ext!r}")
+
+    @property
+    def images_dir(self) -> Path:
+        return self.root / "images"
+
+    @property
+    def annotations(self) -> Path:
+        return self.root / ("labelme" if self.fmt == "labelme" else "annotations.json")
+
+    @property
+    def n_frames(self) -> int:
+        return self.n_scenes * self.frames_per_scene
+
+    def scene_id(self, i: int) -> str:
+        return f"synth{self.seed}_s{i:03d}"
+
+    def trajectory_of(self, i: int) -> str:
+        if self.trajectory != "mixed":
+            return self.trajectory
+        return TRAJECTORIES[i % len(TRAJECTORIES)]
+
+    def sheet_picks(self) -> set[int]:
+        """Which images (0-based, in writing order) go on the contact sheet: evenly spread."""
+        total = self.n_frames
+        return {int(v) for v in np.round(np.linspace(0, total - 1, min(self.sheet_frames, total)))}
+
+
+@dataclass
+class BenchmarkState:
+    """What the scenes add to as they are written: images, counts, sheet frames, meshes."""
+
+    paths: BenchmarkPaths
+    sheet_picks: set[int]
+    counts: Counter = field(default_factory=Counter)
+    images: list[Image] = field(default_factory=list)
+    sheet: list[tuple[np.ndarray, list[np.ndarray], list[str]]] = field(default_factory=list)
+    mesh_files: dict[str, str] = field(default_factory=dict)  # category -> path from a scene file
+
+
+@dataclass
+class RenderedScene:
+    """One scene with its camera path and its frames, written to ``images/``."""
+
+    index: int
+    scene_id: str
+    scene: Scene
+    kind: str
+    poses: list[np.ndarray]
+    frames: list[RenderedFrame]
+    names: list[str]
+    timestamps: list[float]
+
+
+def export_scene_meshes(spec: BenchmarkSpec, scene: Scene, mesh_files: dict[str, str]) -> None:
+    """Write the mesh of each category the scene shows that no earlier scene did."""
+    for o in scene.objects:
+        if o.category not in mesh_files:
+            rel = f"meshes/{o.category}.ply"
+            export_mesh(build_mesh(o.category, spec.taxonomy), spec.root / rel)
+            mesh_files[o.category] = "../" + rel  # relative to the scene file
+
+
+def render_scene(
+    spec: BenchmarkSpec, i: int, mesh_files: dict[str, str], on_frame: Callable[[], None]
+) -> RenderedScene:
+    """Scene ``i``: build it, export its meshes, render its path and write the images."""
+    scene_id = spec.scene_id(i)
+    scene = make_scene(
+        derive_seed(spec.seed, i),
+        1 + i % spec.max_objects,
+        taxonomy=spec.taxonomy,
+        scene_id=scene_id,
+    )
+    export_scene_meshes(spec, scene, mesh_files)
+    kind = spec.trajectory_of(i)
+    poses = scene_poses(scene, kind, spec.frames_per_scene, derive_seed(spec.seed, i, 1))
+    frames: list[RenderedFrame] = []
+    names = []
+    for k, T in enumerate(poses):
+        fr = render_frame(
+            scene, spec.intr, T, seed=derive_seed(spec.seed, i, 2, k), amodal=spec.amodal
+        )
+        name = f"{scene_id}_{k:04d}{spec.image_ext}"
+        path = spec.images_dir / name
+        write_bytes(path, _encode(fr.image, spec.image_ext, path))
+        frames.append(fr)
+        names.append(name)
+        on_frame()
+    timestamps = [float(k) for k in range(len(poses))]
+    return RenderedScene(i, scene_id, scene, kind, poses, frames, names, timestamps)
+
+
+def write_scene_video(spec: BenchmarkSpec, rs: RenderedScene) -> Path:
+    """The scene's video; its frame times replace the 1 view/s timestamps."""
+    from .video import write_trajectory_video
+
+    def clean(T: np.ndarray, s: int) -> np.ndarray:
+        return render_frame(rs.scene, spec.intr, T, seed=s).image
+
+    info = write_trajectory_video(
+        spec.root / "videos" / f"{rs.scene_id}.mp4",
+        [f.image for f in rs.frames],
+        rs.poses,
+        clean,
+        seed=derive_seed(spec.seed, rs.index, 3),
+    )
+    rs.timestamps = [info.timestamp(k) for k in range(len(rs.poses))]
+    return info.path
+
+
+def frame_instances(
+    spec: BenchmarkSpec, rs: RenderedScene, fr: RenderedFrame, first_id: int, counts: Counter
+) -> list[Instance]:
+    """The annotated instances of one frame (objects below ``min_visible_px`` are left out),
+    numbered from ``first_id``."""
+    instances = []
+    for obj, m in zip(rs.scene.objects, fr.masks):
+        if int(m.sum()) < spec.min_visible_px:
+            counts["instances_below_min_px"] += int(m.any())
+            continue
+        inst = instance_from_mask(m, obj.category_id, counts)
+        if inst is None:
+            continue
+        inst.id = first_id + len(instances)
+        inst.attributes["object_index"] = obj.index
+        if spec.amodal and fr.amodal_masks is not None:
+            full = fr.amodal_masks[obj.index]
+            inst.attributes["amodal_rle"] = mk.mask_to_rle(full)
+            inst.attributes["visible_fraction"] = round(
+                float(m.sum()) / max(float(full.sum()), 1.0), 6
+            )
+        instances.append(inst)
+    return instances
+
+
+def annotate_scene(
+    spec: BenchmarkSpec, rs: RenderedScene, state: BenchmarkState
+) -> list[list[FrameObjectRecord]]:
+    """Add the scene's frames to the dataset (and the contact sheet); return the per-frame
+    object statistics its scene file records."""
+    stats = []
+    for k, (fr, T) in enumerate(zip(rs.frames, rs.poses)):
+        stats.append(frame_object_stats(rs.scene, spec.intr, T, fr.masks))
+        instances = frame_instances(spec, rs, fr, state.paths.n_instances + 1, state.counts)
+        state.paths.n_instances += len(instances)
+        state.images.append(
+            Image(
+                id=len(state.images) + 1,
+                file_name=rs.names[k],
+                width=spec.intr.width,
+                height=spec.intr.height,
+                instances=instances,
+                provenance=Provenance(
+                    source_file=f"scenes/{rs.scene_id}.json",
+                    video_id=rs.scene_id,
+                    frame_index=k,
+                    timestamp_s=rs.timestamps[k],
+                    scene_id=rs.scene_id,
+                    extra={"synthetic": True, "trajectory": rs.kind},
+                ),
+            )
+        )
+        if len(state.images) - 1 in state.sheet_picks:
+            labels = [o.category for o in rs.scene.objects]
+            state.sheet.append((fr.image, fr.masks, labels))
+    return stats
+
+
+def write_scene_record(
+    spec: BenchmarkSpec,
+    rs: RenderedScene,
+    stats: list[list[FrameObjectRecord]],
+    mesh_files: dict[str, str],
+) -> Path:
+    """The scene file of one rendered scene."""
+    return write_scene(
+        spec.root / "scenes" / f"{rs.scene_id}.json",
+        rs.scene,
+        spec.intr,
+        rs.poses,
+        file_names=[f"../images/{n}" for n in rs.names],
+        timestamps=rs.timestamps,
+        trajectory=rs.kind,
+        frame_objects=stats,
+        mesh_files=mesh_files,
+    )
+
+
+def write_annotations(spec: BenchmarkSpec, ds: Dataset) -> Path:
+    """The dataset in the asked format: one COCO file, or a LabelMe folder."""
+    if spec.fmt == "coco":
+        from ..io.coco import write_coco
+
+        write_coco(ds, spec.annotations)
+    else:
+        from ..io.labelme import write_labelme
+
+        write_labelme(ds, spec.annotations, image_root=spec.images_dir, embed_images=False)
+    return spec.annotations
+
+
+def write_benchmark_manifest(spec: BenchmarkSpec, ds: Dataset, paths: BenchmarkPaths) -> Path:
+    """``manifest.json``: the arguments, the counts and what was written where."""
+    root = spec.root
+    return write_json(
+        root / "manifest.json",
+        {
+            "generator": "labglass_is.synth",
+            "seed": spec.seed,
+            "n_scenes": spec.n_scenes,
+            "frames_per_scene": spec.frames_per_scene,
+            "format": spec.fmt,
+            "trajectory": spec.trajectory,
+            "images": paths.n_images,
+            "instances": paths.n_instances,
+            "instances_per_category": ds.instances_per_category(),
+            "counts": paths.counts,
+            "annotations": paths.annotations.relative_to(root).as_posix(),
+            "scene_files": [p.relative_to(root).as_posix() for p in paths.scene_files],
+            "videos": [p.relative_to(root).as_posix() for p in paths.videos],
+            "contact_sheet": "contact_sheet.png",
+        },
+    )
+
+
 def render_benchmark(
     out_dir: str | Path,
     *,
@@ -227,168 +485,50 @@ def render_benchmark(
     """
     from tqdm import tqdm
 
-    if fmt not in ("labelme", "coco"):
-        raise LabglassError(f"format must be 'labelme' or 'coco', got {fmt!r}")
-    if trajectory != "mixed" and trajectory not in TRAJECTORIES:
-        raise LabglassError(f"unknown trajectory {trajectory!r}; choose mixed, grid, arc, free")
-    if n_scenes < 1 or frames_per_scene < 1:
-        raise LabglassError("n_scenes and frames_per_scene must be >= 1")
-    if max_objects < 1:
-        raise LabglassError(f"max_objects must be >= 1, got {max_objects}")
-    if image_ext not in (".jpg", ".png"):
-        raise LabglassError(f"image extension must be .jpg or .png, got {image_ext!r}")
-    tax = taxonomy or default_taxonomy()
-    root = Path(out_dir)
-    images_dir = root / "images"
-    paths = BenchmarkPaths(
-        root=root,
-        images_dir=images_dir,
-        annotations=root / ("labelme" if fmt == "labelme" else "annotations.json"),
+    spec = BenchmarkSpec(
+        root=Path(out_dir),
+        n_scenes=n_scenes,
+        frames_per_scene=frames_per_scene,
+        seed=seed,
         fmt=fmt,
+        video=video,
+        trajectory=trajectory,
+        intr=intr,
+        image_ext=image_ext,
+        min_visible_px=min_visible_px,
+        max_objects=max_objects,
+        taxonomy=taxonomy or default_taxonomy(),
+        sheet_frames=sheet_frames,
+        amodal=amodal,
     )
-    counts: Counter = Counter()
-    images: list[Image] = []
-    sheet: list[tuple[np.ndarray, list[np.ndarray], list[str]]] = []
-    total = n_scenes * frames_per_scene
-    sheet_pick = {int(v) for v in np.round(np.linspace(0, total - 1, min(sheet_frames, total)))}
-    mesh_files: dict[str, str] = {}
+    paths = BenchmarkPaths(
+        root=spec.root, images_dir=spec.images_dir, annotations=spec.annotations, fmt=spec.fmt
+    )
+    state = BenchmarkState(paths=paths, sheet_picks=spec.sheet_picks())
     bar = tqdm(
-        total=n_scenes * frames_per_scene,
-        desc="synth",
-        unit="frame",
-        file=sys.stderr,
-        disable=not progress,
+        total=spec.n_frames, desc="synth", unit="frame", file=sys.stderr, disable=not progress
     )
     try:
-        for i in range(n_scenes):
-            scene_seed = derive_seed(seed, i)
-            scene_id = f"synth{seed}_s{i:03d}"
-            scene = make_scene(scene_seed, 1 + i % max_objects, taxonomy=tax, scene_id=scene_id)
-            for o in scene.objects:
-                if o.category not in mesh_files:
-                    rel = f"meshes/{o.category}.ply"
-                    export_mesh(build_mesh(o.category, tax), root / rel)
-                    mesh_files[o.category] = "../" + rel  # relative to the scene file
-            kind = trajectory if trajectory != "mixed" else TRAJECTORIES[i % len(TRAJECTORIES)]
-            poses = scene_poses(scene, kind, frames_per_scene, derive_seed(seed, i, 1))
-            frames: list[RenderedFrame] = []
-            names = []
-            for k, T in enumerate(poses):
-                fr = render_frame(scene, intr, T, seed=derive_seed(seed, i, 2, k), amodal=amodal)
-                name = f"{scene_id}_{k:04d}{image_ext}"
-                write_bytes(images_dir / name, _encode(fr.image, image_ext, images_dir / name))
-                frames.append(fr)
-                names.append(name)
-                bar.update(1)
-            timestamps = [float(k) for k in range(len(poses))]
-            if video:
-                from .video import write_trajectory_video
-
-                def clean(T: np.ndarray, s: int, _scene: Scene = scene) -> np.ndarray:
-                    return render_frame(_scene, intr, T, seed=s).image
-
-                info = write_trajectory_video(
-                    root / "videos" / f"{scene_id}.mp4",
-                    [f.image for f in frames],
-                    poses,
-                    clean,
-                    seed=derive_seed(seed, i, 3),
-                )
-                paths.videos.append(info.path)
-                timestamps = [info.timestamp(k) for k in range(len(poses))]
-            stats = []
-            for k, (fr, T) in enumerate(zip(frames, poses)):
-                stats.append(frame_object_stats(scene, intr, T, fr.masks))
-                instances = []
-                for obj, m in zip(scene.objects, fr.masks):
-                    if int(m.sum()) < min_visible_px:
-                        counts["instances_below_min_px"] += int(m.any())
-                        continue
-                    inst = instance_from_mask(m, obj.category_id, counts)
-                    if inst is None:
-                        continue
-                    inst.id = paths.n_instances + len(instances) + 1
-                    inst.attributes["object_index"] = obj.index
-                    if amodal and fr.amodal_masks is not None:
-                        full = fr.amodal_masks[obj.index]
-                        inst.attributes["amodal_rle"] = mk.mask_to_rle(full)
-                        inst.attributes["visible_fraction"] = round(
-                            float(m.sum()) / max(float(full.sum()), 1.0), 6
-                        )
-                    instances.append(inst)
-                paths.n_instances += len(instances)
-                images.append(
-                    Image(
-                        id=len(images) + 1,
-                        file_name=names[k],
-                        width=intr.width,
-                        height=intr.height,
-                        instances=instances,
-                        provenance=Provenance(
-                            source_file=f"scenes/{scene_id}.json",
-                            video_id=scene_id,
-                            frame_index=k,
-                            timestamp_s=timestamps[k],
-                            scene_id=scene_id,
-                            extra={"synthetic": True, "trajectory": kind},
-                        ),
-                    )
-                )
-                if len(images) - 1 in sheet_pick:
-                    labels = [o.category for o in scene.objects]
-                    sheet.append((fr.image, fr.masks, labels))
-            paths.scene_files.append(
-                write_scene(
-                    root / "scenes" / f"{scene_id}.json",
-                    scene,
-                    intr,
-                    poses,
-                    file_names=[f"../images/{n}" for n in names],
-                    timestamps=timestamps,
-                    trajectory=kind,
-                    frame_objects=stats,
-                    mesh_files=mesh_files,
-                )
-            )
+        for i in range(spec.n_scenes):
+            rs = render_scene(spec, i, state.mesh_files, on_frame=lambda: bar.update(1))
+            if spec.video:
+                paths.videos.append(write_scene_video(spec, rs))
+            stats = annotate_scene(spec, rs, state)
+            paths.scene_files.append(write_scene_record(spec, rs, stats, state.mesh_files))
     finally:
         bar.close()
     ds = Dataset(
-        images=images,
-        taxonomy=tax,
+        images=state.images,
+        taxonomy=spec.taxonomy,
         info={
             "description": "labglass_is synthetic benchmark",
-            "seed": seed,
+            "seed": spec.seed,
             "generator": "labglass_is.synth",
         },
     )
-    if fmt == "coco":
-        from ..io.coco import write_coco
-
-        write_coco(ds, paths.annotations)
-    else:
-        from ..io.labelme import write_labelme
-
-        write_labelme(ds, paths.annotations, image_root=images_dir, embed_images=False)
-    paths.contact_sheet = contact_sheet(sheet, root / "contact_sheet.png")
-    paths.n_images = len(images)
-    paths.counts = dict(sorted(counts.items()))
-    paths.manifest = write_json(
-        root / "manifest.json",
-        {
-            "generator": "labglass_is.synth",
-            "seed": seed,
-            "n_scenes": n_scenes,
-            "frames_per_scene": frames_per_scene,
-            "format": fmt,
-            "trajectory": trajectory,
-            "images": paths.n_images,
-            "instances": paths.n_instances,
-            "instances_per_category": ds.instances_per_category(),
-            "counts": paths.counts,
-            "annotations": paths.annotations.relative_to(root).as_posix(),
-            "scene_files": [p.relative_to(root).as_posix() for p in paths.scene_files],
-            "videos": [p.relative_to(root).as_posix() for p in paths.videos],
-            "contact_sheet": "contact_sheet.png",
-        },
-    )
+    write_annotations(spec, ds)
+    paths.contact_sheet = contact_sheet(state.sheet, spec.root / "contact_sheet.png")
+    paths.n_images = len(state.images)
+    paths.counts = dict(sorted(state.counts.items()))
+    paths.manifest = write_benchmark_manifest(spec, ds, paths)
     return paths

@@ -3,7 +3,7 @@
 * :func:`default_start_pose` looks at the scene centre from the robot's side.
 * :func:`grid_trajectory` is the authors' 3x3x3 grid of offsets in {-step, 0, +step} (1 cm),
   here sampled *around the start pose* (each offset from the start, not from the previous pose,
-  which makes the authors' arm drift; spec/reference_implementation.md), orientation kept.
+  which makes the authors' arm drift; docs/authors_code.md §5), orientation kept.
 * :func:`arc_trajectory` orbits a target at fixed radius and elevation.
 * :func:`free_trajectory` is a smooth seeded random path that keeps looking near the target.
 """

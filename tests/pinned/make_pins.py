@@ -19,43 +19,80 @@ FIXTURES = ROOT.parent / "shared" / "fixtures"
 
 #: (name, argv after ``labglass convert``, with {fx} = fixtures root and {out} = output path)
 #: the flag that makes `labglass eval` write its full record to a file
-REPORT_FLAG = "--json"
+REPORT_FLAG = "--report"
 
 CONVERSIONS: list[tuple[str, list[str]]] = [
     (
         "coco_to_coco",
-        ["{fx}/coco_val2014_100/instances_val2014_100.json", "{out}/a.json", "--to", "coco",
-         "--keep-categories"],
+        [
+            "{fx}/coco_val2014_100/instances_val2014_100.json",
+            "{out}/a.json",
+            "--to",
+            "coco",
+            "--keep-categories",
+        ],
     ),
     (
         "coco_to_cvat",
-        ["{fx}/coco_val2014_100/instances_val2014_100.json", "{out}/a.xml", "--to", "cvat",
-         "--keep-categories"],
+        [
+            "{fx}/coco_val2014_100/instances_val2014_100.json",
+            "{out}/a.xml",
+            "--to",
+            "cvat",
+            "--keep-categories",
+        ],
     ),
     (
         "coco_to_labelme",
-        ["{fx}/coco_val2014_100/instances_val2014_100.json", "{out}/lm", "--to", "labelme",
-         "--keep-categories"],
+        [
+            "{fx}/coco_val2014_100/instances_val2014_100.json",
+            "{out}/lm",
+            "--to",
+            "labelme",
+            "--keep-categories",
+        ],
     ),
     (
         "labelme_to_coco",
-        ["{fx}/labelme_instance_seg/data_annotated", "{out}/b.json", "--to", "coco",
-         "--keep-categories"],
+        [
+            "{fx}/labelme_instance_seg/data_annotated",
+            "{out}/b.json",
+            "--to",
+            "coco",
+            "--keep-categories",
+        ],
     ),
     (
         "labelme_to_yolo",
-        ["{fx}/labelme_instance_seg/data_annotated", "{out}/y", "--to", "yolo_seg",
-         "--keep-categories"],
+        [
+            "{fx}/labelme_instance_seg/data_annotated",
+            "{out}/y",
+            "--to",
+            "yolo_seg",
+            "--keep-categories",
+        ],
     ),
     (
         "labelme_to_cvat",
-        ["{fx}/labelme_instance_seg/data_annotated", "{out}/c.xml", "--to", "cvat",
-         "--keep-categories"],
+        [
+            "{fx}/labelme_instance_seg/data_annotated",
+            "{out}/c.xml",
+            "--to",
+            "cvat",
+            "--keep-categories",
+        ],
     ),
     (
         "masks_to_coco",
-        ["{fx}/cleargrasp_real_d435", "{out}/m.json", "--from", "mask_png", "--to", "coco",
-         "--keep-categories"],
+        [
+            "{fx}/cleargrasp_real_d435",
+            "{out}/m.json",
+            "--from",
+            "mask_png",
+            "--to",
+            "coco",
+            "--keep-categories",
+        ],
     ),
 ]
 
@@ -86,8 +123,15 @@ def eval_record(results: str, out: Path) -> dict:
     d = FIXTURES / "coco_val2014_100"
     report = out / "eval.json"
     code = main(
-        ["eval", "--gt", str(d / "instances_val2014_100.json"), "--pred", str(d / results),
-         REPORT_FLAG, str(report)]
+        [
+            "eval",
+            "--gt",
+            str(d / "instances_val2014_100.json"),
+            "--pred",
+            str(d / results),
+            REPORT_FLAG,
+            str(report),
+        ]
     )
     if code != 0:
         raise SystemExit(f"eval {results} exited {code}")
@@ -115,8 +159,10 @@ def compute() -> dict:
             out.mkdir()
             pins["conversions"][name] = run_conversion(argv, out)
     pins["eval"] = {}
-    for name in ("instances_val2014_fakesegm100_results.json",
-                 "instances_val2014_fakebbox100_results.json"):
+    for name in (
+        "instances_val2014_fakesegm100_results.json",
+        "instances_val2014_fakebbox100_results.json",
+    ):
         with tempfile.TemporaryDirectory() as tmp:
             pins["eval"][name] = eval_record(name, Path(tmp))
     return pins

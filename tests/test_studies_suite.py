@@ -1,4 +1,4 @@
-"""The Table III suite, the simulated Table IV and the ``labglass geometry`` CLI (issue 8)."""
+"""The Table III suite, the simulated Table IV and the ``labglass geometry`` CLI."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from labglass_is.errors import LabglassError
-from labglass_is.geometry.avoid import (
+from labglass_is.studies.avoid import (
     AvoidConfig,
     PlannerConfig,
     RRTConnect,
@@ -17,7 +17,7 @@ from labglass_is.geometry.avoid import (
     run_avoid,
     segments_hit_boxes,
 )
-from labglass_is.geometry.table3 import (
+from labglass_is.studies.table3 import (
     Setting,
     Table3Config,
     ViewPlan,
@@ -26,8 +26,6 @@ from labglass_is.geometry.table3 import (
     run_table3,
     snake_offsets,
 )
-
-pytest.importorskip("labglass_is.synth.scene", reason="synthetic scenes (labglass_is.synth)")
 
 
 @pytest.fixture(scope="module")

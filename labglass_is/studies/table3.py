@@ -1,5 +1,5 @@
 """The triangulation accuracy suite: the paper's Table III on synthetic scenes with exact ground
-truth, and the studies behind a view-plan recommendation (issue 8, DESIGN.md §5).
+truth, and the studies behind a view-plan recommendation (docs/geometry.md).
 
 Scenes S1..S5 hold 1..5 vessels (``labglass_is.synth.make_scene``); an eye-in-hand camera
 follows a view plan (the authors' 27-view ±1 cm grid by default); exact visible masks are
@@ -27,14 +27,17 @@ import numpy as np
 
 from ..atomic import write_json, write_text
 from ..errors import LabglassError
+from ..geometry.camera import D435I_640x480, Intrinsics, project, rotation_about_axis
+from ..geometry.centroids import mask_box_centre, mask_centroid
+from ..geometry.rays import pixel_rays
+from ..geometry.safety import AUTHORS_BOX_SIZE, box_enclosure, safety_box
+from ..geometry.tracking import Tracker, TrackerConfig
+from ..geometry.triangulation import reprojection_errors, triangulate_rays, triangulate_rays_robust
 from ..predictions import InstancePredictions, boxes_from_mask
+from ..synth.render import render_masks
+from ..synth.scene import make_scene
+from ..synth.trajectory import arc_trajectory, default_start_pose, free_trajectory, grid_trajectory
 from ..taxonomy import default_taxonomy
-from .camera import D435I_640x480, Intrinsics, project, rotation_about_axis
-from .centroids import mask_box_centre, mask_centroid
-from .rays import pixel_rays
-from .safety import AUTHORS_BOX_SIZE, box_enclosure, safety_box
-from .tracking import Tracker, TrackerConfig
-from .triangulation import reprojection_errors, triangulate_rays, triangulate_rays_robust
 
 #: Upright containers ("vessels" in the paper's Table III).
 VESSELS = (
@@ -346,24 +349,11 @@ def _finite(obj: Any) -> Any:
 # --------------------------------------------------------------------------------------------
 
 
-def _synth():
-    try:
-        from ..synth import render, scene, trajectory
-    except ImportError as exc:  # the suite's data source; say exactly what is missing
-        raise LabglassError(
-            f"the synthetic scenes (labglass_is.synth) are not available: {exc}"
-        ) from None
-    return scene, trajectory, render
-
-
 def plan_poses(plan: ViewPlan, target: np.ndarray, seed: int = 0) -> list[np.ndarray]:
     """The camera poses (T_base_cam) of a view plan looking at ``target``."""
-    _, traj, _ = _synth()
-    start = traj.default_start_pose(
-        target, distance=plan.distance, elevation_deg=plan.elevation_deg
-    )
+    start = default_start_pose(target, distance=plan.distance, elevation_deg=plan.elevation_deg)
     if plan.kind == "grid":
-        return traj.grid_trajectory(start, step=plan.step)
+        return grid_trajectory(start, step=plan.step)
     if plan.kind == "grid_snake":
         return [start_offset(start, d) for d in snake_offsets(plan.step)]
     if plan.kind == "grid_drift":
@@ -376,7 +366,7 @@ def plan_poses(plan: ViewPlan, target: np.ndarray, seed: int = 0) -> list[np.nda
         return poses
     if plan.kind == "arc":
         half = plan.span_deg / 2
-        return traj.arc_trajectory(
+        return arc_trajectory(
             target,
             n=plan.n_views,
             distance=plan.distance,
@@ -384,7 +374,7 @@ def plan_poses(plan: ViewPlan, target: np.ndarray, seed: int = 0) -> list[np.nda
             azimuth_start_deg=180.0 - half,
             azimuth_end_deg=180.0 + half,
         )
-    return traj.free_trajectory(start, target, n=plan.n_views, seed=seed)
+    return free_trajectory(start, target, n=plan.n_views, seed=seed)
 
 
 def snake_offsets(step: float) -> list[np.ndarray]:
@@ -453,22 +443,20 @@ class _Cache:
     def scene(self, rep: int, k: int):
         key = (rep, k)
         if key not in self.scenes:
-            scene_mod, _, _ = _synth()
             rng = np.random.default_rng([self.cfg.seed, rep, k])
             cats = list(self.cfg.categories)
             names = [cats[i] for i in rng.choice(len(cats), size=k, replace=len(cats) < k)]
             seed = int(self.cfg.seed * 1000 + rep * 10 + k)
-            self.scenes[key] = scene_mod.make_scene(seed, k, names)
+            self.scenes[key] = make_scene(seed, k, names)
         return self.scenes[key]
 
     def scene_views(self, rep: int, k: int, plan: ViewPlan) -> SceneViews:
         key = (rep, k, plan)
         if key not in self.views:
-            _, _, render = _synth()
             sc = self.scene(rep, k)
             target = np.mean([o.centroid for o in sc.objects], axis=0)
             poses = plan_poses(plan, target, seed=self.cfg.seed + rep * 10 + k)
-            masks = [render.render_masks(sc, self.cfg.intrinsics, T) for T in poses]
+            masks = [render_masks(sc, self.cfg.intrinsics, T) for T in poses]
             name = f"S{k}" if self.cfg.repeats == 1 else f"S{k}.{rep}"
             self.views[key] = SceneViews(name, sc, poses, masks)
         return self.views[key]

@@ -1,4 +1,4 @@
-"""A simulated Table IV: online collision avoidance around triangulated glassware (issue 8).
+"""A simulated Table IV: online collision avoidance around triangulated glassware.
 
 Each trial puts 1 (Easy), 2 (Medium) or 3 (Hard) vessels on the table
 (``labglass_is.synth.make_scene``). A tool, a sphere of ``tool_radius``, must move from a start
@@ -7,9 +7,9 @@ time-stepped at the camera's frame rate and runs the two halves of the paper's A
 lock-step:
 
 * perception: each frame the camera (following a view plan, independent of the tool) sees the
-  exact visible masks (optionally jittered / dropped), the :class:`~.tracking.Tracker` associates
-  them and re-triangulates, and every track with an estimate becomes a safety box (category size
-  + covariance margin);
+  exact visible masks (optionally jittered / dropped), the tracker
+  (:class:`~labglass_is.geometry.tracking.Tracker`) associates them and re-triangulates, and
+  every track with an estimate becomes a safety box (category size + covariance margin);
 * planning: when the obstacle map changes and the remaining path now hits a box (inflated by the
   tool radius), the planner (own RRT-Connect with shortcut smoothing) replans from the tool's
   current position; meanwhile the tool advances along its current path at ``tool_speed``.
@@ -31,11 +31,16 @@ import numpy as np
 
 from ..atomic import write_json, write_text
 from ..errors import LabglassError
+from ..geometry.camera import D435I_640x480, Intrinsics
+from ..geometry.centroids import mask_box_centre, mask_centroid
+from ..geometry.safety import AUTHORS_BOX_SIZE, SafetyBox, safety_box
+from ..geometry.tracking import Tracker, TrackerConfig
 from ..predictions import InstancePredictions
+from ..synth.render import render_masks
+from ..synth.scene import make_scene
+from ..synth.trajectory import arc_trajectory
 from ..taxonomy import default_taxonomy
-from .camera import D435I_640x480, Intrinsics
-from .safety import AUTHORS_BOX_SIZE, SafetyBox, safety_box
-from .tracking import Tracker, TrackerConfig
+from .table3 import VESSELS, centroid_to_box_offset
 
 LEVELS = {"Easy": 1, "Medium": 2, "Hard": 3}
 
@@ -382,13 +387,10 @@ def _replan(
 
 def run_trial(level: str, seed: int, cfg: AvoidConfig) -> TrialResult:
     """One online trial (see the module docstring)."""
-    from ..synth import render, scene, trajectory
-    from .table3 import VESSELS, centroid_to_box_offset
-
     rng = np.random.default_rng([cfg.seed, seed, LEVELS[level]])
     n = LEVELS[level]
     names = [VESSELS[i] for i in rng.choice(len(VESSELS), n, replace=False)]
-    sc = scene.make_scene(int(seed * 10 + n), n, names)
+    sc = make_scene(int(seed * 10 + n), n, names)
     offsets = {o.category_id: centroid_to_box_offset(o.mesh) for o in sc.objects}
     meshes = [(o.vertices, o.faces) for o in sc.objects]
     lo_all = np.min([o.aabb_min for o in sc.objects], axis=0)
@@ -403,7 +405,7 @@ def run_trial(level: str, seed: int, cfg: AvoidConfig) -> TrialResult:
     poses = (
         []
         if cfg.views == 0
-        else trajectory.arc_trajectory(
+        else arc_trajectory(
             target,
             n=cfg.views,
             distance=cfg.camera_distance,
@@ -437,7 +439,7 @@ def run_trial(level: str, seed: int, cfg: AvoidConfig) -> TrialResult:
         # --- perception: one frame ---
         if k < len(poses):
             T = poses[k]
-            masks = render.render_masks(sc, cfg.intrinsics, T)
+            masks = render_masks(sc, cfg.intrinsics, T)
             t0 = time.perf_counter()
             keep = [
                 j
@@ -452,8 +454,6 @@ def run_trial(level: str, seed: int, cfg: AvoidConfig) -> TrialResult:
                 )
                 pts = None
                 if cfg.noise_px > 0:
-                    from .centroids import mask_box_centre, mask_centroid
-
                     f = mask_centroid if cfg.centroid == "mask" else mask_box_centre
                     pts = np.stack([f(masks[j]) for j in keep]) + rng.normal(
                         0, cfg.noise_px, (len(keep), 2)

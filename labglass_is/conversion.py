@@ -1,8 +1,9 @@
 """The conversion stage: read any format, map labels onto the target categories, write any format.
 
-``convert`` = load (source labels) -> :func:`~labglass_is.label_map.apply_categories`
-(label map, unknown labels, class-agnostic ignore regions) -> :func:`sanitize` (drop polygon
-parts a polygon format cannot hold) -> write. Every approximation on the way is counted in the
+``convert`` = :func:`~labglass_is.io.formats.read_dataset` (source labels) ->
+:func:`~labglass_is.label_map.apply_categories` (label map, unknown labels, class-agnostic
+ignore regions) -> :func:`sanitize` (drop polygon parts a polygon format cannot hold) ->
+:func:`~labglass_is.io.formats.write_dataset`. Every approximation on the way is counted in the
 :class:`ConversionReport`; nothing is dropped silently. All input problems are raised before
 the first output file is written, and every file is written atomically.
 """
@@ -17,7 +18,8 @@ from typing import Any
 
 from .dataset import Dataset, Image, Instance
 from .errors import LabglassError
-from .io.formats import detect_format, get_format
+from .io.formats import detect_format, get_format, read_dataset, write_dataset
+from .io.options import ReadOptions, WriteOptions
 from .label_map import apply_categories, load_categories, load_label_map
 from .taxonomy import Taxonomy
 from .validate import is_collinear
@@ -173,27 +175,27 @@ def convert(
     categories: str | Path | Taxonomy | None = None,
     keep_categories: bool = False,
     drop_unknown: bool = False,
-    images_dir: str | Path | None = None,
-    link_images: bool = False,
-    options: dict[str, Any] | None = None,
+    read_options: ReadOptions | None = None,
+    write_options: WriteOptions | None = None,
 ) -> ConversionReport:
     """Convert an annotation set between formats; returns the report (see the module docstring).
 
     ``from_fmt=None`` detects the source format. ``categories`` is the target category set (a
     file: YAML, COCO JSON or labelme ``labels.txt``; default the 21 glassware categories);
-    ``keep_categories`` keeps the source's own. ``images_dir`` is where the source images are
-    (needed for VIA sizes, and to copy images into YOLO-seg when the source does not locate
-    them); ``link_images`` symlinks instead of copying. ``options`` passes format-specific
-    settings (``label_attribute`` for VIA, ``mask_label``/``min_area``/``connectivity`` for
-    mask PNGs, ``rle_as``/``embed_images`` for LabelMe output, ``indent`` for COCO).
+    ``keep_categories`` keeps the source's own. ``read_options`` / ``write_options`` are the
+    source and target formats' options (:mod:`labglass_is.io.options`; None: defaults), e.g.
+    ``ViaReadOptions(images_dir=...)`` for VIA image sizes or
+    ``YoloSegWriteOptions(image_root=..., link=True)`` to link images into YOLO-seg; another
+    format's options raise before anything is read.
     """
     t0 = time.perf_counter()
     src, dst = Path(src), Path(dst)
     if not src.exists():
         raise LabglassError("source not found", path=src)
-    from_name = get_format(from_fmt, need="read").name if from_fmt else detect_format(src)
-    reader = get_format(from_name, need="read")
+    reader = get_format(from_fmt if from_fmt else detect_format(src), need="read")
     writer = get_format(to_fmt, need="write")
+    read_opts = reader.checked_read_options(read_options)
+    write_opts = writer.checked_write_options(write_options)
     if keep_categories and categories is not None:
         raise LabglassError("give either --categories or --keep-categories, not both")
     target: Taxonomy | None
@@ -202,14 +204,8 @@ def convert(
     else:
         target = load_categories(categories)
     lmap = label_map if isinstance(label_map, dict) else load_label_map(label_map)
-    opts: dict[str, Any] = dict(options or {})
-    if images_dir is not None:
-        opts["images_dir"] = Path(images_dir)
-        if not opts["images_dir"].is_dir():
-            raise LabglassError("images folder not found", path=images_dir)
-    opts["link_images"] = link_images
 
-    raw, read_notes = reader.load(src, opts)  # type: ignore[misc]
+    raw, read_notes = read_dataset(reader.name, src, read_opts)
     ds, remap = apply_categories(
         raw,
         target,
@@ -219,7 +215,7 @@ def convert(
         source=src,
     )
     ds, lossy = sanitize(ds)
-    wrep = writer.write(ds, dst, opts)  # type: ignore[misc]
+    wrep = write_dataset(writer.name, ds, dst, write_opts)
     lossy.update(wrep.lossy)
 
     n_inst, n_crowd, n_ignore = _count(ds)
@@ -242,15 +238,15 @@ def convert(
     )
     if writer.name in ("coco", "cvat") and ds.images:
         report.notes.append(
-            "image file names are relative to "
-            + (str(images_dir) if images_dir else _image_root_hint(ds.images[0], src))
+            "image file names are relative to " + _image_root_hint(ds.images[0], src)
         )
     report.seconds = time.perf_counter() - t0
     return report
 
 
 def _image_root_hint(img: Image, src: Path) -> str:
-    found = getattr(img, "_source_image", None)
+    # where the reader found the image, less the file name: the folder file names start from
+    found = img.source_image
     if found is not None and ".." not in Path(img.file_name).parts:
         parts = Path(img.file_name).parts
         root = Path(found)
