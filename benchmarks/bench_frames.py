@@ -7,7 +7,7 @@ The video is made here (a camera that pauses and pans over real photographs, wit
 noise), written with OpenCV's mp4v encoder and, when ffmpeg exists, also as H.264. Every
 figure is the median of ``--repeats`` runs, the variants interleaved so that load drift hits
 them alike; wall time and CPU time (this process's threads plus finished children) are both
-printed, because on a shared machine wall time is noisy. Targets (issue 4): filtering costs
+printed, because on a shared machine wall time is noisy. Targets: filtering costs
 at most 1.5x decode-only and the whole extraction runs faster than 10x real time. "filters
 only" runs every stage but does not encode the kept frames (JPEG encoding is output cost that
 decode-only does not pay); "+ jpg" and extract_frames include it.

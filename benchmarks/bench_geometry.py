@@ -1,4 +1,4 @@
-"""Benchmark: batched closed-form triangulation of 100,000 tracks of 27 rays (issue 8).
+"""Benchmark: batched closed-form triangulation of 100,000 tracks of 27 rays.
 
 Baselines measured in the same run: a per-track Python loop solving the same 3x3 normal
 equations with ``np.linalg.solve`` (the straightforward implementation), and the authors'

@@ -25,7 +25,7 @@ The main path through the library, one call per stage (each name resolves on fir
 - :func:`evaluate`: BF, slender BF, mAP and mIoU of a COCO results file (``docs/metrics.md``)::
 
       report = labglass_is.evaluate("test.json", "results.json")
-      print(report.headline)
+      print(report.headline().BF, report.headline().mAP50)
 
 - :func:`boundary_f_score`: the boundary F-score of one pair of masks at 2 px::
 

@@ -89,8 +89,3 @@ class InstancePredictions:
                 }
             )
         return out
-
-
-#: xyxy box of one mask on pixel edges, zeros when empty: :func:`labglass_is.masks.mask_box_xyxy`
-#: under the name the adapters and geometry import it by.
-boxes_from_mask = mask_ops.mask_box_xyxy

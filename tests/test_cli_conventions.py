@@ -100,3 +100,18 @@ def test_report_flag_writes_the_printed_json(tmp_path, run_cli):
     assert code == 0
     printed, saved = json.loads(out), json.loads(report.read_text())
     assert printed["instances"] == saved["instances"] == 12
+
+
+def test_package_exports_resolve_lazily():
+    code = (
+        "import sys, labglass_is as lg; before = [m for m in "
+        f"{HEAVY!r} if m in sys.modules]; "
+        "names = [n for n in lg.__all__ if n != '__version__']; "
+        "objs = [getattr(lg, n) for n in names]; "
+        "print(before, all(callable(o) for o in objs), sorted(names))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == (
+        "[] True ['Dataset', 'boundary_f_score', 'convert', 'evaluate', 'read_dataset', "
+        "'split_dataset', 'triangulate_rays', 'write_dataset']"
+    )

@@ -10,7 +10,8 @@ import pytest
 
 from labglass_is import atomic
 from labglass_is.errors import LabglassError
-from labglass_is.predictions import InstancePredictions, boxes_from_mask
+from labglass_is.masks import mask_box_xyxy
+from labglass_is.predictions import InstancePredictions
 from labglass_is.taxonomy import default_taxonomy, load_taxonomy
 
 EXPECTED_ORDER = (
@@ -78,7 +79,7 @@ def test_predictions_to_coco_results_round_trip():
     assert [r["category_id"] for r in res] == [1, 7]
     assert res[0]["bbox"] == [3.0, 2.0, 6.0, 3.0]
     assert np.array_equal(rle_to_mask(res[1]["segmentation"]).astype(bool), m[1])
-    assert boxes_from_mask(np.zeros((3, 3), bool)).tolist() == [0, 0, 0, 0]
+    assert mask_box_xyxy(np.zeros((3, 3), bool)).tolist() == [0, 0, 0, 0]
     with pytest.raises(ValueError):
         InstancePredictions(m, np.array([0.5]), np.array([1]), np.zeros((1, 4)))
 

@@ -1,4 +1,4 @@
-"""Cameras, conventions, distortion and intrinsics files (issue 8)."""
+"""Cameras, conventions, distortion and intrinsics files."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Real stereo check on scikit-image's Middlebury 2014 motorcycle pair (issue 8).
+"""Real stereo check on scikit-image's Middlebury 2014 motorcycle pair.
 
 Calibration of the pair as scikit-image ships it (down-sampled 4x, documented in
 ``skimage.data.stereo_motorcycle``): f = 994.978 px, principal point (311.193, 254.877) px in the

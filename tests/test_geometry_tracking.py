@@ -1,4 +1,4 @@
-"""Algorithm 1 tracker, centroids and safety volumes (issue 8)."""
+"""Algorithm 1 tracker, centroids and safety volumes."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Least-squares ray triangulation: exactness, OpenCV agreement, invariances, covariance,
-degeneracy and robustness (issue 8)."""
+degeneracy and robustness."""
 
 from __future__ import annotations
 

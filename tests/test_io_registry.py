@@ -30,7 +30,8 @@ from labglass_is.io.options import (
     YoloSegWriteOptions,
 )
 from labglass_is.label_map import IGNORE_ALL_ID, apply_categories
-from labglass_is.predictions import InstancePredictions, boxes_from_mask
+from labglass_is.masks import mask_box_xyxy
+from labglass_is.predictions import InstancePredictions
 from labglass_is.taxonomy import default_taxonomy
 
 LM = ("labelme_instance_seg", "data_annotated")
@@ -217,7 +218,7 @@ def test_one_box_computation_two_stated_conventions() -> None:
     m[2:5, 3:9] = True  # rows 2..4, columns 3..8
     assert masks.mask_pixel_bounds(m) == (3, 2, 8, 4)
     assert masks.mask_box_xyxy(m).tolist() == [3.0, 2.0, 9.0, 5.0]  # pixel edges
-    assert boxes_from_mask(m).tolist() == [3.0, 2.0, 9.0, 5.0]
+    assert mask_box_xyxy(m).tolist() == [3.0, 2.0, 9.0, 5.0]
     assert mask_box(m).tolist() == [3.0, 2.0, 8.0, 4.0]  # the authors' inclusive indices
     assert mask_box_centre(m).tolist() == [5.5, 3.0]
     # the predictions' box and COCO's bbox of the same pixels agree on the width and height

@@ -21,7 +21,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import LabglassError, MissingDependencyError
-from ..predictions import InstancePredictions, boxes_from_mask
+from ..masks import mask_box_xyxy
+from ..predictions import InstancePredictions
 from ..taxonomy import Taxonomy, default_taxonomy
 
 
@@ -226,7 +227,7 @@ def predictions_from_arrays(
         masks = masks >= 0.5
     scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     if boxes is None or np.asarray(boxes).size == 0 or not np.any(np.asarray(boxes)):
-        boxes = np.array([boxes_from_mask(m) for m in masks]).reshape(-1, 4)
+        boxes = np.array([mask_box_xyxy(m) for m in masks]).reshape(-1, 4)
     return InstancePredictions(
         masks=masks, scores=scores, category_ids=category_ids, boxes=np.asarray(boxes, float)
     )

@@ -18,7 +18,8 @@ from typing import Literal
 import numpy as np
 
 from ..errors import LabglassError
-from ..predictions import InstancePredictions, boxes_from_mask
+from ..masks import mask_box_xyxy
+from ..predictions import InstancePredictions
 from .camera import Intrinsics
 from .centroids import mask_box_centre, mask_centroid
 from .rays import pixel_rays
@@ -182,7 +183,7 @@ class Tracker:
             mask = predictions.masks[det]
             if not mask.any():
                 continue  # the authors' server drops empty masks too
-            box = boxes_from_mask(mask).astype(np.int64)  # int: it slices the masks
+            box = mask_box_xyxy(mask).astype(np.int64)  # int: it slices the masks
             cls = int(predictions.category_ids[det])
             best, best_iou = None, c.iou_threshold
             for tid, trk in self.tracks.items():

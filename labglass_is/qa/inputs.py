@@ -60,7 +60,7 @@ class PredictionSource:
         if not entries:
             return InstancePredictions.empty(image.height, image.width)
         ms = np.stack([mask_ops.rle_to_mask(e["segmentation"]).astype(bool) for e in entries])
-        # the RLE's own extent: the same box as boxes_from_mask, without scanning the pixels
+        # the RLE's own extent: the same box as masks.mask_box_xyxy, without scanning the pixels
         xywh = np.array([mask_ops.rle_bbox(e["segmentation"]) for e in entries]).reshape(-1, 4)
         boxes = np.concatenate([xywh[:, :2], xywh[:, :2] + xywh[:, 2:]], axis=1)
         return InstancePredictions(

@@ -33,7 +33,8 @@ from ..geometry.rays import pixel_rays
 from ..geometry.safety import AUTHORS_BOX_SIZE, box_enclosure, safety_box
 from ..geometry.tracking import Tracker, TrackerConfig
 from ..geometry.triangulation import reprojection_errors, triangulate_rays, triangulate_rays_robust
-from ..predictions import InstancePredictions, boxes_from_mask
+from ..masks import mask_box_xyxy
+from ..predictions import InstancePredictions
 from ..synth.render import render_masks
 from ..synth.scene import make_scene
 from ..synth.trajectory import arc_trajectory, default_start_pose, free_trajectory, grid_trajectory
@@ -431,7 +432,7 @@ class MaskStats:
         n = int(np.count_nonzero(m))
         if n == 0:
             return cls(0, None, None, None)
-        return cls(n, mask_centroid(m), mask_box_centre(m), boxes_from_mask(m))
+        return cls(n, mask_centroid(m), mask_box_centre(m), mask_box_xyxy(m))
 
 
 class _Cache:
