@@ -323,6 +323,12 @@ def triangulate_rays(
     Degenerate tracks (fewer than 2 rays, λ_min(M) < ``min_eigenvalue`` or largest pairwise
     angle < ``min_angle_deg``) raise :class:`DegenerateRaysError`, or with
     ``on_degenerate="nan"`` come back with NaN points, ``valid=False`` and a reason.
+
+    >>> import numpy as np
+    >>> origins = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]])
+    >>> directions = np.array([[0.0, 0.0, 1.0], [-0.2, 0.0, 1.0]])  # both pass (0, 0, 1)
+    >>> triangulate_rays(origins, directions).points.round(6).tolist()
+    [0.0, 0.0, 1.0]
     """
     if on_degenerate not in ("raise", "nan"):
         raise LabglassError(f"on_degenerate must be 'raise' or 'nan', got {on_degenerate!r}")

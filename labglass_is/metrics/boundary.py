@@ -176,5 +176,11 @@ def boundary_f_score(
 
     ``tolerance`` >= 1 is in pixels, < 1 a fraction of the image diagonal (see module doc).
     Masks are (h, w), bool or binarised at > 0.5, at the same (native) resolution.
+
+    >>> import numpy as np
+    >>> gt = np.zeros((40, 40), bool); gt[10:30, 10:30] = True
+    >>> pred = np.roll(gt, 1, axis=1)  # one pixel to the right: within 2 px everywhere
+    >>> boundary_f_score(pred, gt, tolerance=2.0).f
+    1.0
     """
     return boundary_f_scores(pred_mask, gt_mask, (tolerance,))[0]

@@ -413,6 +413,12 @@ def evaluate(
     ``boundary_ap`` adds Boundary AP (Cheng et al., slower: one erosion per mask).
     ``progress``: a tqdm bar on stderr (None: only when stderr is a terminal).
     Raises :class:`LabglassError` if the results have any validation error.
+
+    Example::
+
+        report = evaluate("test.json", "results.json")  # COCO GT, COCO results
+        h = report.headline()  # percent: h.BF, h.slender_BF, h.mAP50, h.mAP50_95, ...
+        print(report.table())
     """
     t0 = time.perf_counter()
     _check_arguments(bf_tolerance, score_threshold)
