@@ -66,10 +66,16 @@ class DemoConfig:
 
 @dataclass
 class StageOutput:
-    """What a stage function returns: paths it wrote and the numbers worth printing."""
+    """What a stage function returns: paths it wrote and the numbers worth printing.
+
+    ``problems`` says why a stage that ran produced nothing usable (a model that never finished
+    an epoch, a benchmark with no prediction); such a stage is *degraded*, and the stages that
+    need its output are skipped rather than run on it.
+    """
 
     outputs: dict[str, str] = field(default_factory=dict)
     numbers: dict[str, Any] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -78,6 +84,12 @@ class StageResult:
     seconds: float
     outputs: dict[str, str] = field(default_factory=dict)
     numbers: dict[str, Any] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    skipped: bool = False
+
+    @property
+    def degraded(self) -> bool:
+        return bool(self.problems)
 
 
 @dataclass
@@ -86,16 +98,24 @@ class DemoSummary:
     stages: list[StageResult]
     seconds: float
 
+    @property
+    def degraded(self) -> list[StageResult]:
+        """The stages that produced nothing usable or were skipped because of one that did."""
+        return [s for s in self.stages if s.degraded]
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "config": self.config,
             "seconds": round(self.seconds, 2),
+            "degraded": [s.name for s in self.degraded],
             "stages": [
                 {
                     "name": s.name,
                     "seconds": round(s.seconds, 2),
                     "outputs": s.outputs,
                     "numbers": s.numbers,
+                    "problems": s.problems,
+                    "skipped": s.skipped,
                 }
                 for s in self.stages
             ],
@@ -104,11 +124,21 @@ class DemoSummary:
     def text(self) -> str:
         lines = [f"labglass demo finished in {self.seconds:.1f} s", ""]
         for s in self.stages:
-            lines.append(f"[{s.name}] {s.seconds:.1f} s")
+            tag = " SKIPPED" if s.skipped else (" DEGRADED" if s.degraded else "")
+            lines.append(f"[{s.name}] {s.seconds:.1f} s{tag}")
+            for problem in s.problems:
+                lines.append(f"    !! {problem}")
             for k, v in s.numbers.items():
                 lines.append(f"    {k}: {_fmt(v)}")
             for k, v in s.outputs.items():
                 lines.append(f"    {k} -> {v}")
+        if self.degraded:
+            names = ", ".join(s.name for s in self.degraded)
+            lines += [
+                "",
+                f"DEGRADED RUN: {len(self.degraded)} stage(s) produced nothing usable "
+                f"or were skipped: {names}",
+            ]
         return "\n".join(lines)
 
 
@@ -311,7 +341,15 @@ def stage_train(cfg: DemoConfig, st: DemoState) -> StageOutput:
     st.weights = best if best.exists() else last
     st.train_budget = _train_budget(cfg)
     run_summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+    problems = []
+    if not run_summary.get("epochs_completed"):
+        problems.append(
+            f"the model did not complete one epoch within {st.train_budget} "
+            f"(stopped by {run_summary.get('stop_reason')}): nothing trained to score"
+        )
+        st.weights = None
     return StageOutput(
+        problems=problems,
         outputs={"run": str(run_dir), "weights": str(st.weights)},
         numbers={
             "model": f"{cfg.train_model}-{cfg.train_size} at {cfg.train_imgsz} px",
@@ -344,7 +382,12 @@ def stage_bench(cfg: DemoConfig, st: DemoState) -> StageOutput:
     record = json.loads(record_path.read_text(encoding="utf-8"))
     st.predictions = record_path.parent / record["predictions"]["path"]
     h = record["headline"]
+    problems = []
+    if not record["predictions"]["n"]:
+        problems.append("the trained model predicted no instance on the test split")
+        st.predictions = None
     return StageOutput(
+        problems=problems,
         outputs={
             "record": str(record_path),
             "leaderboard": str(build.readme),
@@ -397,11 +440,13 @@ def stage_qa(cfg: DemoConfig, st: DemoState) -> StageOutput:
 
 @dataclass(frozen=True)
 class Stage:
-    """One step of the demo: its name in the summary, what the log says, and the function."""
+    """One step of the demo: its name in the summary, what the log says, the function, and the
+    state fields it cannot do without (when an earlier stage left one empty, it is skipped)."""
 
     name: str
     title: str
     run: Callable[[DemoConfig, DemoState], StageOutput]
+    needs: tuple[str, ...] = ()
 
 
 #: The demo, in the order the data flows.
@@ -413,7 +458,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("split", "split by scene + leak audit", stage_split),
     Stage("dataset card", "dataset card", stage_card),
     Stage("train", "train the edge-aware model", stage_train),
-    Stage("benchmark + leaderboard", "benchmark run + leaderboard", stage_bench),
+    Stage("benchmark + leaderboard", "benchmark run + leaderboard", stage_bench, ("weights",)),
     Stage("geometry Table III", "geometry Table III", stage_geometry),
     Stage("QA recording", "QA recording", stage_qa),
 )
@@ -421,11 +466,17 @@ STAGES: tuple[Stage, ...] = (
 
 def run_stage(k: int, stage: Stage, cfg: DemoConfig, st: DemoState) -> StageResult:
     """Run one stage, announcing it on stderr and timing it."""
+    missing = [n for n in stage.needs if getattr(st, n) is None]
+    if missing:
+        why = f"skipped: no {', '.join(missing)} from an earlier stage"
+        _log(f"== [{k}/{len(STAGES)}] {stage.title} {why}")
+        return StageResult(stage.name, 0.0, problems=[why], skipped=True)
     _log(f"== [{k}/{len(STAGES)}] {stage.title} ...")
     t0 = time.perf_counter()
     out = stage.run(cfg, st)
-    res = StageResult(stage.name, time.perf_counter() - t0, out.outputs, out.numbers)
-    _log(f"== [{k}/{len(STAGES)}] {stage.title} done in {res.seconds:.1f} s")
+    res = StageResult(stage.name, time.perf_counter() - t0, out.outputs, out.numbers, out.problems)
+    state = "DEGRADED: " + "; ".join(res.problems) if res.degraded else "done"
+    _log(f"== [{k}/{len(STAGES)}] {stage.title} {state} in {res.seconds:.1f} s")
     return res
 
 

@@ -77,3 +77,42 @@ def test_demo_leaderboard_verifies(tiny_demo):
     checks = verify_leaderboard(out / "leaderboard")
     assert len(checks) == 1
     assert all(c.ok and c.n_compared > 100 for c in checks), [c.line() for c in checks]
+
+
+def _fake_stages(monkeypatch, train_problems):
+    from labglass_is import demo
+
+    def train(cfg, st):
+        st.weights = None if train_problems else Path("w.pt")
+        return demo.StageOutput(numbers={"epochs completed": 0}, problems=list(train_problems))
+
+    def bench(cfg, st):
+        return demo.StageOutput(numbers={"BF": 1.0})
+
+    monkeypatch.setattr(
+        demo,
+        "STAGES",
+        (
+            demo.Stage("train", "train", train),
+            demo.Stage("benchmark", "bench", bench, ("weights",)),
+        ),
+    )
+
+
+def test_a_stage_with_nothing_usable_fails_the_demo(tmp_path, monkeypatch, run_cli):
+    _fake_stages(monkeypatch, ["the model did not complete one epoch"])
+    code, out, err = run_cli("demo", "--out", tmp_path, "--quiet")
+    assert code == 1
+    assert "[train]" in out and "DEGRADED" in out and "!! the model did not complete" in out
+    assert "[benchmark] 0.0 s SKIPPED" in out  # never scores an untrained model
+    assert "degraded stages: train, benchmark" in err
+    summary = json.loads((tmp_path / "demo_summary.json").read_text())
+    assert summary["degraded"] == ["train", "benchmark"]
+    code, _, _ = run_cli("demo", "--out", tmp_path, "--quiet", "--allow-degraded")
+    assert code == 0
+
+
+def test_a_healthy_run_exits_zero(tmp_path, monkeypatch, run_cli):
+    _fake_stages(monkeypatch, [])
+    code, out, _ = run_cli("demo", "--out", tmp_path, "--quiet")
+    assert code == 0 and "DEGRADED" not in out and "BF: 1.00" in out

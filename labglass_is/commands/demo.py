@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ._output import add_output_flags, emit, show_progress
@@ -21,6 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
     p.add_argument("--quick", action="store_true", help="a smaller run (under 2 minutes)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    p.add_argument(
+        "--allow-degraded",
+        action="store_true",
+        help="exit 0 even when a stage produced nothing usable (e.g. an untrained model)",
+    )
     add_output_flags(p, what="summary", progress=True)
     p.set_defaults(func=_run)
 
@@ -36,4 +42,11 @@ def _run(args: argparse.Namespace) -> int:
     )
     summary = run_demo(cfg)
     emit(args, summary.to_dict(), f"{summary.text()}\n\nall outputs are under {cfg.out.resolve()}")
+    if summary.degraded and not args.allow_degraded:
+        names = ", ".join(s.name for s in summary.degraded)
+        print(
+            f"labglass demo: error: degraded stages: {names} (--allow-degraded to accept)",
+            file=sys.stderr,
+        )
+        return 1
     return 0
