@@ -115,11 +115,12 @@ def _sym3_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     c12 = b_ * c - a * e
     c22 = a * d - b_ * b_
     det = a * c00 + b_ * c01 + c * c02
+    # singular systems (degenerate tracks, flagged by the caller) give inf/NaN, not a warning
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_det = 1.0 / det
-    x0 = (c00 * b[..., 0] + c01 * b[..., 1] + c02 * b[..., 2]) * inv_det
-    x1 = (c01 * b[..., 0] + c11 * b[..., 1] + c12 * b[..., 2]) * inv_det
-    x2 = (c02 * b[..., 0] + c12 * b[..., 1] + c22 * b[..., 2]) * inv_det
+        x0 = (c00 * b[..., 0] + c01 * b[..., 1] + c02 * b[..., 2]) * inv_det
+        x1 = (c01 * b[..., 0] + c11 * b[..., 1] + c12 * b[..., 2]) * inv_det
+        x2 = (c02 * b[..., 0] + c12 * b[..., 1] + c22 * b[..., 2]) * inv_det
     return np.stack([x0, x1, x2], axis=-1)
 
 
