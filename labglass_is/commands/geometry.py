@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from ._output import add_output_flags, save_report
+from ._output import add_output_flags, save_report, show_progress
 
 
 def register(sub) -> None:
@@ -59,7 +59,7 @@ def register(sub) -> None:
     t.add_argument("--full", action="store_true", help="the full study set (more plans, noise)")
     t.add_argument("--no-studies", action="store_true", help="only the main table")
     t.add_argument("--no-plots", action="store_true")
-    add_output_flags(t)
+    add_output_flags(t, progress=True)
     t.set_defaults(func=_table3)
 
     a = gsub.add_parser("avoid", help="simulated Table IV: online avoidance trials")
@@ -84,7 +84,7 @@ def register(sub) -> None:
     a.add_argument("--k-sigma", type=float, default=3.0, help="covariance margin in sigmas")
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--no-plots", action="store_true")
-    add_output_flags(a)
+    add_output_flags(a, progress=True)
     a.set_defaults(func=_avoid)
 
     p.set_defaults(func=lambda args: _help(p, args))
@@ -127,7 +127,7 @@ def _table3(args) -> int:
         quick=not args.full,
         out_dir=args.out,
         plots=not args.no_plots,
-        progress=sys.stderr.isatty(),
+        progress=show_progress(args),
     )
     report = run_table3(cfg)
     save_report(args, report.to_dict())
@@ -165,7 +165,7 @@ def _avoid(args) -> int:
         out_dir=args.out,
         plots=not args.no_plots,
     )
-    report = run_avoid(cfg, progress=sys.stderr.isatty())
+    report = run_avoid(cfg, progress=show_progress(args))
     save_report(args, _json_safe(report.summary))
     if args.json:
         json.dump(_json_safe(report.summary), sys.stdout, indent=2, allow_nan=False)

@@ -36,6 +36,7 @@ from ..geometry.centroids import mask_box_centre, mask_centroid
 from ..geometry.safety import AUTHORS_BOX_SIZE, SafetyBox, safety_box
 from ..geometry.tracking import Tracker, TrackerConfig
 from ..predictions import InstancePredictions
+from ..progress import Progress
 from ..synth.render import render_masks
 from ..synth.scene import make_scene
 from ..synth.trajectory import arc_trajectory
@@ -628,12 +629,8 @@ def run_avoid(config: AvoidConfig | None = None, progress: bool = False) -> Avoi
     cfg = config or AvoidConfig()
     trials = []
     jobs = [(lv, s) for lv in cfg.levels for s in range(cfg.trials_per_level)]
-    it = jobs
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(jobs, desc="avoid trials", file=None)
-    for lv, s in it:
+    bar = Progress(len(jobs), "avoid trials", unit="trial", enabled=progress)
+    for lv, s in bar.wrap(jobs):
         trials.append(run_trial(lv, s, cfg))
     summary = summarise(trials, cfg.levels)
     cdict = {k: v for k, v in asdict(cfg).items() if k not in ("intrinsics", "out_dir")}

@@ -14,7 +14,6 @@ Entry point: :func:`run_table3` (``Table3Config`` -> ``Table3Report``).
 from __future__ import annotations
 
 import itertools
-import sys
 import time
 import zlib
 from collections import Counter
@@ -35,6 +34,7 @@ from ..geometry.tracking import Tracker, TrackerConfig
 from ..geometry.triangulation import reprojection_errors, triangulate_rays, triangulate_rays_robust
 from ..masks import mask_box_xyxy
 from ..predictions import InstancePredictions
+from ..progress import Progress
 from ..synth.render import render_masks
 from ..synth.scene import make_scene
 from ..synth.trajectory import arc_trajectory, default_start_pose, free_trajectory, grid_trajectory
@@ -720,12 +720,10 @@ def run_studies(cache: _Cache) -> list[StudyRow]:
     arc = ViewPlan("arc", span_deg=60.0, n_views=25)
     main_plans = [grid, arc]
 
-    from tqdm import tqdm
-
-    bar = tqdm(desc="table3 studies", unit="setting", disable=not cfg.progress, file=sys.stderr)
+    # the number of settings depends on the branches below, so the count runs without a total
+    bar = Progress(None, "table3 studies", unit="setting", enabled=cfg.progress)
 
     def add(study: str, label: str, plan: ViewPlan, setting: Setting, every: int = 1) -> None:
-        bar.set_postfix_str(f"{study}: {_label(plan, every)}", refresh=False)
         bar.update(1)
         objs, base, nv = _evaluate_all(cache, plan, setting, every)
         rows.append(

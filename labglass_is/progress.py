@@ -1,0 +1,106 @@
+"""Progress of long jobs: a tqdm bar on a terminal, plain timed lines everywhere else.
+
+A job piped into a log file or run by CI has no terminal, and a tqdm bar there is either hidden
+or a wall of carriage returns; :class:`Progress` then prints one line every ``every_s`` seconds
+(and a last one when it closes) with the count, the rate and the time left.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterable, Iterator
+from typing import IO, Any, TypeVar
+
+T = TypeVar("T")
+
+#: seconds between two progress lines when stderr is not a terminal
+LINE_EVERY_S = 10.0
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+class Progress:
+    """Counts work done; shows it as a bar (terminal), timed lines (no terminal) or not at all.
+
+    ``enabled=False`` shows nothing; ``terminal=None`` asks whether ``stream`` is one. Use as a
+    context manager, or iterate with :meth:`wrap`.
+    """
+
+    def __init__(
+        self,
+        total: int | None,
+        desc: str,
+        *,
+        unit: str = "it",
+        enabled: bool = True,
+        terminal: bool | None = None,
+        stream: IO[str] | None = None,
+        every_s: float = LINE_EVERY_S,
+    ) -> None:
+        self.total, self.desc, self.unit = total, desc, unit
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.every_s = every_s
+        self.n = 0
+        self._t0 = time.perf_counter()
+        self._last_line = self._t0
+        self._bar: Any = None
+        self._closed = False
+        is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        if enabled and (is_tty if terminal is None else terminal):
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream)
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        if self._bar is not None:
+            self._bar.update(n)
+        elif self.enabled:
+            now = time.perf_counter()
+            if now - self._last_line >= self.every_s:
+                self._last_line = now
+                self._line(now)
+
+    def _line(self, now: float) -> None:
+        elapsed = now - self._t0
+        rate = self.n / elapsed if elapsed > 0 else 0.0
+        done = f"{self.n}/{self.total}" if self.total else f"{self.n}"
+        parts = [f"{self.desc}: {done} {self.unit}", f"{rate:.2f} {self.unit}/s"]
+        if self.total and self.n:
+            parts.append(f"{100 * self.n / self.total:.0f} %")
+            if self.n < self.total and rate > 0:
+                parts.append(f"ETA {_duration((self.total - self.n) / rate)}")
+        parts.append(f"elapsed {_duration(elapsed)}")
+        print(", ".join(parts), file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._bar is not None:
+            self._bar.close()
+        elif self.enabled:
+            self._line(time.perf_counter())
+
+    def wrap(self, items: Iterable[T]) -> Iterator[T]:
+        """Yield ``items``, counting each one; closes when they are exhausted."""
+        try:
+            for item in items:
+                yield item
+                self.update()
+        finally:
+            self.close()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,39 @@
+"""Progress reporting: timed lines without a terminal, a bar on one, nothing when disabled."""
+
+from __future__ import annotations
+
+import io
+import re
+
+from labglass_is.progress import Progress
+
+
+def test_lines_without_a_terminal_carry_count_rate_and_eta():
+    out = io.StringIO()  # not a terminal
+    with Progress(4, "trials", unit="trial", stream=out, every_s=0.0) as bar:
+        for _ in range(2):
+            bar.update()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 3  # one per update (every_s=0) and the closing line
+    assert re.match(r"trials: 1/4 trial, [0-9.]+ trial/s, 25 %, ETA .*, elapsed .*", lines[0])
+    assert lines[-1].startswith("trials: 2/4 trial")
+
+
+def test_lines_are_spaced_in_time():
+    out = io.StringIO()
+    bar = Progress(1000, "items", stream=out, every_s=3600.0)
+    for _ in bar.wrap(range(1000)):
+        pass
+    assert out.getvalue().count("\n") == 1  # only the closing line within the hour
+    assert "items: 1000/1000 it" in out.getvalue()
+
+
+def test_disabled_prints_nothing_and_a_terminal_gets_a_bar():
+    out = io.StringIO()
+    for _ in Progress(3, "x", enabled=False, stream=out, every_s=0.0).wrap(range(3)):
+        pass
+    assert out.getvalue() == ""
+    tty = io.StringIO()
+    for _ in Progress(3, "bar", stream=tty, terminal=True).wrap(range(3)):
+        pass
+    assert "3/3" in tty.getvalue() and "\r" in tty.getvalue()  # tqdm's redraws
