@@ -135,3 +135,25 @@ def test_cli_json_report_and_manifest_reader(
     bad.write_text('{"video_id": "a"}\n')
     with pytest.raises(LabglassError, match=r"bad.jsonl: line 1: missing video_path"):
         read_manifest(bad)
+
+
+def test_a_truncated_video_gets_our_line_not_ffmpegs(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    from conftest import fixture_path
+
+    real = fixture_path("lab_video", "graduated_cylinder_848x464.mp4").read_bytes()
+    broken = tmp_path / "cut.mp4"
+    broken.write_bytes(real[2000:5000])  # no moov atom
+    env = {k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"}
+    run = subprocess.run(
+        [sys.executable, "-m", "labglass_is", "frames", broken, "--out", tmp_path / "o", "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert run.returncode == 1
+    assert "moov atom" not in run.stderr
+    assert "cut" in run.stderr and "could not open it as a video" in run.stderr

@@ -40,7 +40,7 @@ from ..errors import LabglassError
 from .config import FrameFilterConfig
 from .dedup import cluster_ids, remove_near_duplicates
 from .manifest import MANIFEST_NAME, ManifestEntry, write_manifest
-from .video import DROP_REASONS, Candidate, VideoReport, VideoResult, process_video
+from .video import DROP_REASONS, Candidate, VideoReport, VideoResult, open_capture, process_video
 
 STATE_DIR = ".labglass_frames"
 IMAGES_DIR = "images"
@@ -221,7 +221,7 @@ def _worker(
 
 
 def _announced_frames(path: Path) -> int:
-    cap = cv2.VideoCapture(str(path)) if path.is_file() and path.stat().st_size else None
+    cap = open_capture(path) if path.is_file() and path.stat().st_size else None
     try:
         if cap is None or not cap.isOpened():
             return 0

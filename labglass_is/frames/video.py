@@ -9,6 +9,7 @@ it is described in the returned :class:`VideoReport` and the caller carries on.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import Counter, deque
 from collections.abc import Callable
@@ -23,6 +24,15 @@ from .. import imagehash
 from ..atomic import write_bytes
 from . import analysis
 from .config import FrameFilterConfig
+
+
+def open_capture(path: Path) -> cv2.VideoCapture:
+    """``cv2.VideoCapture`` of ``path`` with FFmpeg's own log silenced: a broken file is
+    reported in the video's one-line status, not by FFmpeg lines such as "moov atom not
+    found" on the terminal (the user may still set OPENCV_FFMPEG_LOGLEVEL to see them)."""
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read at each open
+    return cv2.VideoCapture(str(path))
+
 
 ProgressFn = Callable[[int], None]
 
@@ -180,7 +190,7 @@ def process_video(
     if video_path.stat().st_size == 0:
         report.status, report.message = "empty", "zero-length file"
         return _empty_result(report, 1, config)
-    cap = cv2.VideoCapture(str(video_path))
+    cap = open_capture(video_path)
     if not cap.isOpened():
         report.status, report.message = "unreadable", "OpenCV could not open it as a video"
         return _empty_result(report, 1, config)
