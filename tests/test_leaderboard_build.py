@@ -125,3 +125,18 @@ def test_committed_leaderboard_reproduces(run_cli):
         pytest.skip("no measured records committed yet")
     code, out, err = run_cli("leaderboard", "verify", ROOT / "leaderboard")
     assert code == 0, out + err
+
+
+def test_untimed_row_has_no_hardware_and_a_missing_plot_is_explained(tmp_path):
+    dst = tmp_path / "lb"
+    shutil.copytree(CI, dst, ignore=shutil.ignore_patterns("*.py", "README.md", "*.png"))
+    rec = dst / "results" / "ci-tiny.json"
+    d = json.loads(rec.read_text())
+    d["timing"]["end_to_end_ms"] = None
+    rec.write_text(json.dumps(d))
+    res = build_leaderboard(dst)
+    text = res.readme.read_text()
+    assert res.plot is None and not (dst / "pareto.png").exists()
+    assert "No Pareto plot: no row has both a latency and a BF (not timed: ci-tiny" in text
+    row = next(line for line in text.splitlines() if line.startswith("| 1 | ci-tiny"))
+    assert row.endswith("| not timed |") and "load" not in row

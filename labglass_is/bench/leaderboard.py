@@ -68,7 +68,9 @@ def row_from_record(rec: LoadedRecord) -> Row:
         ms_iqr=e2e.get("iqr"),
         params_m=None if params is None else params / 1e6,
         gflops=d["model"].get("flops_g"),
-        hardware=d.get("hardware") or "unknown",
+        # the hardware (threads, load) describes a timing: a row without one ran nowhere in
+        # particular
+        hardware=(d.get("hardware") or "unknown") if ms else "not timed",
         data=d["data"].get("name") or Path(d["data"]["gt"]).name,
         command=d["command"],
         source=rec.path.name,
@@ -215,7 +217,10 @@ def render_pareto(measured: list[Row], reported: list[Row], out: Path) -> Path |
                 n, (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7, color="grey"
             )
     ys = [p[1] for p in pts + rep]
-    ax.set_ylim(max(-2.0, min(ys) - 5.0), min(102.0, max(ys) + 12.0))
+    # BF lives in [0, 100]: the axis starts at 0 and points on it are drawn unclipped
+    ax.set_ylim(0.0, min(102.0, max(ys) + 12.0))
+    for coll in ax.collections:
+        coll.set_clip_on(False)
     ax.set_xscale("log")
     ax.set_xlabel("end-to-end latency per image, ms (batch 1, log scale)")
     ax.set_ylabel("BF (boundary F, θ=2 px) ×100")
@@ -277,6 +282,10 @@ def build_leaderboard(root: str | Path) -> LeaderboardBuild:
         lines.append("*(no measured records yet)*")
     if plot is not None:
         lines += ["", f"![Pareto plot: BF against latency]({PLOT_FILE})"]
+    else:
+        untimed = [r.name for r in measured if not r.ms]
+        why = f" (not timed: {', '.join(untimed)})" if untimed else ""
+        lines += ["", f"No Pareto plot: no row has both a latency and a BF{why}."]
     lines += ["", "### How each measured row was produced", ""]
     for r in sorted(measured, key=_sort_key):
         extra = f" — {r.note}" if r.note else ""
