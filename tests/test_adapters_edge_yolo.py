@@ -47,3 +47,18 @@ def test_edge_yolo_dry_run_and_bad_inputs(ckpt, tmp_path):
         load_adapter("edge-yolo", weights=junk)
     with pytest.raises(LabglassError, match="needs --weights"):
         load_adapter("edge-yolo")
+
+
+def test_edge_yolo_runs_at_the_size_the_checkpoint_was_trained_at(tmp_path):
+    from labglass_is.models.checkpoint import export_weights
+    from labglass_is.models.model import build_model
+
+    model = build_model("baseline", 21, "n")
+    trained = export_weights(
+        tmp_path / "t.pt", model, default_taxonomy(), train_config={"imgsz": 128}
+    )
+    plain = export_weights(tmp_path / "p.pt", model, default_taxonomy())
+    assert load_adapter("edge-yolo", weights=trained).settings["imgsz"] == 128
+    assert load_adapter("edge-yolo", weights=plain).settings["imgsz"] == 640
+    forced = load_adapter("edge-yolo", weights=trained, settings={"imgsz": 320})
+    assert forced.settings["imgsz"] == 320

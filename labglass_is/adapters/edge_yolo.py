@@ -27,8 +27,10 @@ from .base import (
     sha256_file,
 )
 
+#: ``imgsz`` None: the size the checkpoint was trained at (a model trained at 256 px and run at
+#: 640 sees objects 2.5x larger than it learned), or 640 when the checkpoint does not say.
 DEFAULTS: dict[str, Any] = {
-    "imgsz": 640,
+    "imgsz": None,
     "conf": 0.001,
     "iou": 0.6,
     "max_det": 100,
@@ -62,6 +64,8 @@ class EdgeYoloAdapter:
             )
         self.arch = dict(ckpt.get("arch", {}))
         s = self.settings
+        if s["imgsz"] is None:
+            s["imgsz"] = int((ckpt.get("train_config") or {}).get("imgsz") or 640)
         self.predictor = Predictor(
             model,
             imgsz=int(s["imgsz"]),
