@@ -227,3 +227,29 @@ def test_exact_duplicate_detections_are_kept_once():
     b = dict(a, score=0.4)
     kept, n = drop_exact_duplicates([a, dict(a), b])
     assert n == 1 and kept == [a, b]
+
+
+def test_precomputed_results_need_no_image_files(split, tmp_path, run_cli):
+    gt, _ = split
+    res = tmp_path / "res.json"
+    res.write_text(json.dumps(_results_from_gt(gt)))
+    out = tmp_path / "lb" / "results" / "no-images.json"
+    args = ["bench", "run", "--adapter", "coco-results", "--weights", res, "--data", gt]
+    code, _, err = run_cli(*args, "--out", out, "--store-gt", tmp_path / "lb" / "data" / "g.json")
+    assert code == 0, err
+    rec = read_record(out)
+    assert rec["data"]["images"] is None and rec["data"]["images_sha256"] is None
+    assert rec["headline"]["mAP50"] == pytest.approx(100.0)
+    assert "--images" not in rec["command"]
+    code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
+    assert code == 0 and "all 1 records reproduce" in stdout
+
+
+def test_unknown_adapter_is_named_first_and_predicting_adapters_need_images(split, run_cli):
+    gt, _ = split
+    code, _, err = run_cli("bench", "run", "--adapter", "no-such", "--data", gt, "--out", "x.json")
+    assert code == 1 and "unknown adapter 'no-such'" in err and "--images" not in err
+    code, _, err = run_cli(
+        "bench", "run", "--adapter", "edge-yolo", "--weights", gt, "--data", gt, "--out", "x.json"
+    )
+    assert code == 1 and "--images is required" in err

@@ -41,7 +41,7 @@ class BenchRun:
     """Everything ``bench run`` needs; the CLI fills it from its flags."""
 
     gt: Path
-    images: Path
+    images: Path | None  # None only for precomputed results (nothing to predict or time)
     out: Path
     adapter: str | None = None
     config: Path | None = None
@@ -78,9 +78,14 @@ def partial_path_for(out: Path) -> Path:
 # ------------------------------------------------------------------------------- data
 
 
-def load_split(gt: Path, images: Path) -> Dataset:
-    """The GT and a check that every image file is there (named in the error if not)."""
+def load_split(gt: Path, images: Path | None) -> Dataset:
+    """The GT and a check that every image file is there (named in the error if not); with no
+    image folder (precomputed predictions, not timed) only the GT is read."""
     ds = read_coco(gt)
+    if images is None:
+        if not ds.images:
+            raise LabglassError("the GT has no images", path=gt)
+        return ds
     if not images.is_dir():
         raise LabglassError("images folder not found", path=images)
     for img in ds.images:
@@ -95,8 +100,11 @@ def load_split(gt: Path, images: Path) -> Dataset:
     return ds
 
 
-def images_digest(ds: Dataset, images: Path) -> str:
-    """SHA-256 over (file name, SHA-256 of bytes) of every image, in GT order."""
+def images_digest(ds: Dataset, images: Path | None) -> str | None:
+    """SHA-256 over (file name, SHA-256 of bytes) of every image, in GT order (None: no
+    images were used)."""
+    if images is None:
+        return None
     h = hashlib.sha256()
     for img in ds.images:
         h.update(img.file_name.encode())
@@ -156,7 +164,7 @@ def _read_partial(path: Path, header: Mapping[str, Any]) -> dict[int, list[dict[
 def predict_split(
     adapter: Adapter,
     ds: Dataset,
-    images: Path,
+    images: Path | None,
     gt: Path,
     partial: Path,
     header: Mapping[str, Any],
@@ -185,7 +193,12 @@ def predict_split(
             disable=(not sys.stderr.isatty()) if progress is None else not progress,
         )
         for img in bar:
-            arr = read_image(images, img, gt)
+            # precomputed predictions need only the image's size, not its pixels
+            arr = (
+                read_image(images, img, gt)
+                if images is not None
+                else np.broadcast_to(np.zeros(1, np.uint8), (img.height, img.width, 3))
+            )
             (pred,) = adapter.predict([arr], [img.id])
             if pred.image_size != (img.height, img.width):
                 raise LabglassError(
@@ -338,7 +351,10 @@ def default_command(run: BenchRun) -> str:
         parts += ["--model-config", str(run.model_config)]
     for k, v in run.settings.items():
         parts += ["--set", f"{k}={v}"]
-    parts += ["--data", str(run.gt), "--images", str(run.images), "--out", str(run.out)]
+    parts += ["--data", str(run.gt)]
+    if run.images is not None:
+        parts += ["--images", str(run.images)]
+    parts += ["--out", str(run.out)]
     if run.name:
         parts += ["--name", run.name]
     if run.bf_tolerance != 2.0:
@@ -381,8 +397,16 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
     t0 = time.perf_counter()
     out = Path(run.out)
     cfg: BaselineConfig | None = load_baseline_config(run.config) if run.config else None
-    if adapter is None:  # a missing framework is reported before any data is read
+    # an adapter passed in is already loaded; otherwise a missing framework is reported
+    # before any data is read
+    name = adapter.name if adapter is not None else resolve(run.adapter, cfg)[0].name
+    if adapter is None:
         require_available(resolve(run.adapter, cfg)[0])
+    if run.images is None and not is_precomputed_name(name):
+        raise LabglassError(
+            f"--images is required: the {name} adapter predicts from the image files "
+            "(only precomputed results are scored without them)"
+        )
     ds = load_split(run.gt, run.images)
     gt_sha = sha256_file(run.gt)
     img_sha = images_digest(ds, run.images)
@@ -462,7 +486,7 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
             "name": run.data_name or Path(run.gt).name,
             "gt": relative_to(gt_store, out.parent),
             "gt_sha256": gt_sha,
-            "images": str(run.images),
+            "images": None if run.images is None else str(run.images),
             "images_sha256": img_sha,
             "n_images": len(ds.images),
             "n_instances": ds.num_instances,

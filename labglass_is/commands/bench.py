@@ -179,7 +179,10 @@ def _run(args: argparse.Namespace) -> int:
         for c in checks:
             print(c.line())
         return 0 if all(c.ok for c in checks) else 1
-    for flag, val in (("--data", args.data), ("--images", args.images), ("--out", args.out)):
+    from ..adapters.registry import resolve
+
+    resolve(args.adapter, args.config)  # an unknown adapter is named before anything else
+    for flag, val in (("--data", args.data), ("--out", args.out)):
         if val is None:
             raise LabglassError(f"{flag} is required (unless --dry-run)")
     run = BenchRun(
