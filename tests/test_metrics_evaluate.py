@@ -283,3 +283,19 @@ def test_bad_gt_is_named(tmp_path, mutate, message: str) -> None:
     with pytest.raises(LabglassError) as exc:
         evaluate(p, results)
     assert str(exc.value).startswith(str(p)) and message in str(exc.value)
+
+
+def test_box_only_results_say_so_instead_of_printing_none(run_cli):
+    from conftest import fixture_path
+
+    d = fixture_path("coco_val2014_100")
+    code, out, _ = run_cli(
+        "eval",
+        "--gt",
+        d / "instances_val2014_100.json",
+        "--pred",
+        d / "instances_val2014_fakebbox100_results.json",
+    )
+    assert code == 0
+    assert "None" not in out
+    assert "box-only results" in out and "box mAP50:95  50.46" in out

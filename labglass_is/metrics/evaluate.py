@@ -121,8 +121,17 @@ class EvalReport:
             + (f"   boundary AP {f(h.boundary_AP)}" if h.boundary_AP is not None else ""),
             f"mIoU (strict) {f(h.mIoU)}   mIoU (reference, optimistic) {f(h.mIoU_reference)}",
             f"images {h.n_images}  GT {h.n_gt}  predictions {h.n_pred}  "
-            f"(score >= {thr}: TP {h.TP} FP {h.FP} FN {h.FN})",
+            + (
+                f"(score >= {thr}: TP {h.TP} FP {h.FP} FN {h.FN})"
+                if h.TP is not None
+                else "(no matching: see below)"
+            ),
         ]
+        if not self.validation.get("has_masks", True):
+            rows.append(
+                "box-only results (no segmentation in the file): BF, mIoU and mask mAP need "
+                "masks; only box mAP is scored"
+            )
         return "\n".join(rows)
 
 
