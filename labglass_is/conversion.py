@@ -18,6 +18,7 @@ from typing import Any
 
 from .dataset import Dataset, Image, Instance
 from .errors import LabglassError
+from .frames.provenance import join_manifest
 from .io.formats import detect_format, get_format, read_dataset, write_dataset
 from .io.options import ReadOptions, WriteOptions
 from .label_map import apply_categories, load_categories, load_label_map
@@ -39,7 +40,14 @@ LOSSY_EXPLAINED: dict[str, str] = {
     "degenerate_instances_dropped": "instances with no valid polygon part left, dropped",
     "empty_masks_skipped": "empty masks skipped",
     "empty_instances_dropped": "instances with nothing left to write, dropped",
+    "box_only_dropped": "box-only instances (a bbox, no mask) left out: the format holds masks",
+    "images_unresolved": "images found nowhere: imagePath names no file (pass --images or "
+    "--embed-images), so labelme cannot open these files",
+    "short_masks_padded": "masks whose RLE stops short of their box, padded with background",
 }
+
+#: Reader notes that approximate the source: listed under LOSSY, not as plain read notes.
+LOSSY_READ_NOTES = frozenset({"short_masks_padded"})
 
 
 @dataclass
@@ -55,6 +63,7 @@ class ConversionReport:
     per_category: dict[str, int] = field(default_factory=dict)
     crowd_regions: int = 0
     ignore_regions: int = 0
+    box_only: int = 0  # of ``instances``: a bbox and no mask (kept for box mAP only)
     read_notes: dict[str, int] = field(default_factory=dict)
     remap: dict[str, Any] = field(default_factory=dict)
     lossy: dict[str, int] = field(default_factory=dict)
@@ -62,6 +71,8 @@ class ConversionReport:
     outputs: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    #: the manifest join (``--manifest``): images matched by file name, names not matched
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -74,6 +85,7 @@ class ConversionReport:
             "instances_per_category": dict(self.per_category),
             "crowd_regions": self.crowd_regions,
             "ignore_regions": self.ignore_regions,
+            "box_only_instances": self.box_only,
             "read_notes": dict(self.read_notes),
             "remap": dict(self.remap),
             "lossy": dict(self.lossy),
@@ -82,6 +94,7 @@ class ConversionReport:
             "outputs": self.outputs[:20] + (["..."] if len(self.outputs) > 20 else []),
             "notes": list(self.notes),
             "seconds": round(self.seconds, 3),
+            **({"provenance": dict(self.provenance)} if self.provenance else {}),
         }
 
     @property
@@ -94,7 +107,8 @@ class ConversionReport:
             f"converted {self.src} ({self.from_format}) -> {self.dst} ({self.to_format}) "
             f"in {self.seconds:.2f} s",
             f"  images: {self.images}   instances: {self.instances}   crowd regions: "
-            f"{self.crowd_regions}   ignore regions: {self.ignore_regions}",
+            f"{self.crowd_regions}   ignore regions: {self.ignore_regions}"
+            + (f"   box-only instances: {self.box_only}" if self.box_only else ""),
         ]
         used = {k: v for k, v in self.per_category.items() if v}
         if used:
@@ -150,19 +164,10 @@ def sanitize(ds: Dataset) -> tuple[Dataset, Counter]:
     return ds, lossy
 
 
-def _count(ds: Dataset) -> tuple[int, int, int]:
-    inst = crowd = ignore_regions = 0
-    seen_regions: set[tuple[int, Any]] = set()
-    for img, i in ds.iter_instances():
-        if i.ignore and i.attributes.get("ignore_scope") == "all":
-            seen_regions.add((img.id, i.attributes.get("ignore_region")))
-        elif i.ignore:
-            ignore_regions += 1
-        elif i.iscrowd:
-            crowd += 1
-        else:
-            inst += 1
-    return inst, crowd, ignore_regions + len(seen_regions)
+def _count(ds: Dataset) -> tuple[int, int, int, int]:
+    # the one way every command counts (Dataset.counts): a class-agnostic region once
+    c = ds.counts()
+    return c["instances"], c["crowd_regions"], c["ignore_regions"], c["box_only"]
 
 
 def convert(
@@ -177,6 +182,7 @@ def convert(
     drop_unknown: bool = False,
     read_options: ReadOptions | None = None,
     write_options: WriteOptions | None = None,
+    manifest: str | Path | None = None,
 ) -> ConversionReport:
     """Convert an annotation set between formats; returns the report (see the module docstring).
 
@@ -186,7 +192,10 @@ def convert(
     source and target formats' options (:mod:`labglass_is.io.options`; None: defaults), e.g.
     ``ViaReadOptions(images_dir=...)`` for VIA image sizes or
     ``YoloSegWriteOptions(image_root=..., link=True)`` to link images into YOLO-seg; another
-    format's options raise before anything is read.
+    format's options raise before anything is read. ``manifest`` (a ``labglass frames``
+    ``manifest.jsonl``) gives the images the provenance of the frames of the same file name
+    (:func:`~labglass_is.frames.join_manifest`), which annotation tools do not keep; the report
+    says how many matched.
     """
     t0 = time.perf_counter()
     src, dst = Path(src), Path(dst)
@@ -206,6 +215,7 @@ def convert(
     lmap = label_map if isinstance(label_map, dict) else load_label_map(label_map)
 
     raw, read_notes = read_dataset(reader.name, src, read_opts)
+    joined = join_manifest(raw, manifest) if manifest is not None else None
     ds, remap = apply_categories(
         raw,
         target,
@@ -215,10 +225,11 @@ def convert(
         source=src,
     )
     ds, lossy = sanitize(ds)
+    lossy.update({k: v for k, v in read_notes.items() if k in LOSSY_READ_NOTES})
     wrep = write_dataset(writer.name, ds, dst, write_opts)
     lossy.update(wrep.lossy)
 
-    n_inst, n_crowd, n_ignore = _count(ds)
+    n_inst, n_crowd, n_ignore, n_box = _count(ds)
     report = ConversionReport(
         src=str(src),
         dst=str(dst),
@@ -229,13 +240,17 @@ def convert(
         per_category=ds.instances_per_category(),
         crowd_regions=n_crowd,
         ignore_regions=n_ignore,
-        read_notes={k: int(v) for k, v in sorted(read_notes.items())},
+        box_only=n_box,
+        read_notes={k: int(v) for k, v in sorted(read_notes.items()) if k not in LOSSY_READ_NOTES},
         remap=remap.to_dict(),
         lossy={k: int(v) for k, v in sorted(lossy.items()) if v},
         image_files={k: int(v) for k, v in sorted(wrep.images.items())},
         outputs=[str(p) for p in wrep.paths],
         notes=list(wrep.notes),
     )
+    if joined is not None:
+        report.provenance = joined.to_dict()
+        report.notes.append(joined.summary())
     if writer.name in ("coco", "cvat") and ds.images:
         report.notes.append(
             "image file names are relative to " + _image_root_hint(ds.images[0], src)

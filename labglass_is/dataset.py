@@ -2,8 +2,9 @@
 
 COCO is the pivot (docs/conventions.md): category ids are the taxonomy's (1..N, never 0), image
 ids are stable across conversions, an instance is either polygonal (one or more parts, kept as one
-instance) or an RLE (masks, holes, crowd regions), and areas come from the pycocotools
-rasterisation in :mod:`labglass_is.masks`.
+instance), an RLE (masks, holes, crowd regions) or box-only (a bbox and no mask), and areas come
+from the pycocotools rasterisation in :mod:`labglass_is.masks`. A class-agnostic ignore region is
+stored once, with :data:`IGNORE_ALL_ID` as its category.
 """
 
 from __future__ import annotations
@@ -18,6 +19,10 @@ import numpy as np
 
 from . import masks
 from .taxonomy import Category, Taxonomy
+
+#: ``category_id`` of a class-agnostic ignore region (LabelMe ``__ignore__``): one instance per
+#: region, never a taxonomy category (docs/conventions.md, "The canonical dataset").
+IGNORE_ALL_ID = 0
 
 
 @dataclass
@@ -65,14 +70,17 @@ class Provenance:
 
 @dataclass
 class Instance:
-    """One object instance. Exactly one of ``polygons`` (non-empty) or ``rle`` is set.
+    """One object instance: ``polygons`` (non-empty), an ``rle``, or box-only (neither).
 
     ``iscrowd`` marks COCO crowd regions; ``ignore`` marks regions to be excluded from scoring
-    (LabelMe ``__ignore__``); both are kept through every conversion, never dropped silently.
+    (LabelMe ``__ignore__``); both are kept through every conversion, never dropped silently. A
+    class-agnostic ignore region is one instance with ``category_id`` :data:`IGNORE_ALL_ID`.
     ``source_ref`` names the record in the source file, for error messages. ``source_area`` and
     ``source_bbox`` are what a COCO source stated (the evaluator bins by area and scores boxes
     against the bbox), kept so COCO round-trips exactly; every other source leaves them None and
-    both come from the geometry (area from the pycocotools rasterisation).
+    both come from the geometry (area from the pycocotools rasterisation). A *box-only* instance
+    (CVAT's COCO export of a rectangle: ``"segmentation": []``) has only ``source_bbox``: it
+    counts for box mAP and has no mask, so asking for one raises ValueError.
     """
 
     category_id: int
@@ -91,16 +99,28 @@ class Instance:
         self.polygons = [masks.as_polygon(p) for p in self.polygons]
         if self.rle is not None and self.polygons:
             raise ValueError("an instance has polygons or an RLE, not both")
-        if self.rle is None and not self.polygons:
-            raise ValueError("an instance needs polygons or an RLE")
+        if self.rle is None and not self.polygons and self.source_bbox is None:
+            raise ValueError("an instance needs polygons, an RLE, or (box-only) a bbox")
 
     @property
     def is_polygonal(self) -> bool:
-        return self.rle is None
+        return self.rle is None and bool(self.polygons)
+
+    @property
+    def box_only(self) -> bool:
+        """A bbox without a mask: scored for boxes, left out of every mask measure."""
+        return self.rle is None and not self.polygons
+
+    @property
+    def ignore_all(self) -> bool:
+        """A class-agnostic ignore region (stored once, ignored for every category)."""
+        return self.category_id == IGNORE_ALL_ID
 
     def to_rle(self, height: int, width: int) -> masks.RLE:
         if self.rle is not None:
             return self.rle
+        if not self.polygons:
+            raise ValueError(f"box-only instance {self.source_ref or self.id} has no mask")
         return masks.polygons_to_rle(self.polygons, height, width)
 
     def mask(self, height: int, width: int) -> np.ndarray:
@@ -109,6 +129,9 @@ class Instance:
     def area(self, height: int, width: int) -> float:
         if self.source_area is not None:
             return self.source_area
+        if self.box_only:
+            _, _, w, h = self.source_bbox  # type: ignore[misc]
+            return float(w * h)
         return masks.rle_area(self.to_rle(height, width))
 
     def bbox(self, height: int, width: int) -> list[float]:
@@ -163,6 +186,24 @@ class Dataset:
 
     def category(self, category_id: int) -> Category:
         return self.taxonomy.by_id(category_id)
+
+    def counts(self) -> dict[str, int]:
+        """What every command reports: objects, crowd regions, ignore regions, box-only objects.
+
+        An instance is an ``ignore`` region if flagged so (a class-agnostic region counts once,
+        as it is stored once), else a crowd region if ``iscrowd``, else an object; box-only
+        objects are objects too, also counted on their own.
+        """
+        out = {"instances": 0, "crowd_regions": 0, "ignore_regions": 0, "box_only": 0}
+        for _, inst in self.iter_instances():
+            if inst.ignore:
+                out["ignore_regions"] += 1
+            elif inst.iscrowd:
+                out["crowd_regions"] += 1
+            else:
+                out["instances"] += 1
+                out["box_only"] += int(inst.box_only)
+        return out
 
     def instances_per_category(self) -> dict[str, int]:
         """Counts by category name, in taxonomy order, crowd/ignore regions excluded."""

@@ -429,7 +429,8 @@ def stage_qa(cfg: DemoConfig, st: DemoState) -> StageOutput:
         predictions=st.predictions,
         scenes=sorted((st.need("synth").root / "scenes").glob("*.json")),
         findings=st.need("findings"),
-        sort="worst-bf",
+        # worst-first needs scores to rank by; without predictions, keep the dataset's order
+        sort="worst-bf" if st.predictions is not None else "dataset",
         progress=cfg.progress,
     )
     return StageOutput(

@@ -8,11 +8,12 @@ labels stop the run with every unknown label and its count, unless ``drop_unknow
 in which case they are dropped and counted.
 
 Class-agnostic ignore regions (LabelMe ``__ignore__``, the VOC void colour, a CVAT
-``__ignore__`` label) have no category in the source. COCO evaluation ignores a region only for
-the category it carries, so such a region becomes one crowd+ignore instance *per target
-category*, all sharing the attribute ``ignore_region`` (a per-image index) and
-``ignore_scope: "all"``; writers of formats that have a class-agnostic ignore label collapse
-them back into one shape (:func:`collapse_ignore_regions`).
+``__ignore__`` label) have no category in the source, and keep none: each stays *one* crowd+ignore
+instance with ``category_id`` :data:`~labglass_is.dataset.IGNORE_ALL_ID`, the attribute
+``ignore_scope: "all"`` and a per-image index ``ignore_region``, so every command counts it once.
+Only the COCO writer spells it out once per category (the one form pycocotools' COCOeval honours
+for every class; its reader folds the copies back into one region); docs/conventions.md, "The
+canonical dataset".
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any
 
 import yaml
 
-from .dataset import Dataset, Image, Instance
+from .dataset import IGNORE_ALL_ID, Dataset, Image, Instance
 from .errors import LabglassError
 from .taxonomy import Category, Taxonomy, default_taxonomy, load_taxonomy
 
@@ -33,8 +34,6 @@ from .taxonomy import Category, Taxonomy, default_taxonomy, load_taxonomy
 IGNORE_LABEL = "__ignore__"
 #: labelme's background label in ``labels.txt`` files: never a category.
 BACKGROUND_LABELS = frozenset({"_background_", "__background__", "background"})
-#: ``category_id`` that raw (not yet remapped) datasets use for class-agnostic ignore regions.
-IGNORE_ALL_ID = 0
 #: A label map value that drops the label on purpose (counted, never an error).
 DROP = "__drop__"
 
@@ -110,15 +109,7 @@ def load_categories(path: str | Path) -> Taxonomy:
         cats = doc.get("categories") if isinstance(doc, dict) else doc
         if not isinstance(cats, list) or not cats:
             raise LabglassError("expected a non-empty 'categories' list", path=p)
-        good = [c for c in cats if isinstance(c, dict) and "id" in c and "name" in c]
-        if len(good) != len(cats):
-            raise LabglassError("each category needs 'id' and 'name'", path=p)
-        # labelme writes a '_background_' category with id 0: not a category
-        good = [c for c in good if str(c["name"]) not in BACKGROUND_LABELS and c["id"] != 0]
-        try:
-            return Taxonomy.from_coco(good)
-        except (TypeError, ValueError):
-            raise LabglassError("category ids must be integers", path=p) from None
+        return coco_categories(cats, p)[0]
     names = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     kept = [n for n in names if n != IGNORE_LABEL and n not in BACKGROUND_LABELS]
     if not kept:
@@ -128,6 +119,57 @@ def load_categories(path: str | Path) -> Taxonomy:
     return Taxonomy(tuple(Category(id=i + 1, name=n, supercategory="") for i, n in enumerate(kept)))
 
 
+def coco_categories(
+    cats: list[Any], path: Path, notes: Counter | None = None
+) -> tuple[Taxonomy, dict[int, int | None]]:
+    """A COCO ``categories`` list as a taxonomy, and the map from its ids to the taxonomy's.
+
+    labelme2coco writes ``_background_`` with id 0, and some exporters number classes from 0:
+    a background category (by name, any id) is dropped (its id maps to None), and when an id
+    below 1 is left every id is shifted up by the same amount, so the order and gaps stay. Both
+    are counted in ``notes``.
+    """
+    good = [c for c in cats if isinstance(c, dict) and "id" in c and "name" in c]
+    if len(good) != len(cats):
+        raise LabglassError("each category needs 'id' and 'name'", path=path)
+    ids: list[int] = []
+    for c in good:
+        v = c["id"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v):
+            raise LabglassError(
+                f"category ids must be integers, got {v!r}", path=path, record=f"{c['name']!r}"
+            )
+        ids.append(int(v))
+    notes = Counter() if notes is None else notes
+    id_map: dict[int, int | None] = {}
+    kept: list[tuple[int, dict]] = []
+    for cid, c in zip(ids, good):
+        if str(c["name"]) in BACKGROUND_LABELS:
+            id_map[cid] = None
+            notes[f"background_category_dropped:{c['name']} (id {cid})"] += 1
+        else:
+            kept.append((cid, c))
+    shift = max(0, 1 - min((cid for cid, _ in kept), default=1))
+    if shift:
+        notes[f"category_ids_shifted_by:+{shift}"] += len(kept)
+    for cid, _ in kept:
+        id_map[cid] = cid + shift
+    try:
+        taxonomy = Taxonomy(
+            tuple(
+                Category(
+                    id=cid + shift,
+                    name=str(c["name"]),
+                    supercategory=str(c.get("supercategory") or ""),
+                )
+                for cid, c in kept
+            )
+        )
+    except LabglassError as exc:
+        raise LabglassError(exc.message, path=path) from None
+    return taxonomy, id_map
+
+
 @dataclass
 class RemapReport:
     """What the remapping did: labels mapped, dropped on request, or dropped as unknown."""
@@ -135,7 +177,7 @@ class RemapReport:
     mapped: dict[str, str] = field(default_factory=dict)  # source label -> target name (if !=)
     dropped_by_map: Counter = field(default_factory=Counter)
     dropped_unknown: Counter = field(default_factory=Counter)
-    ignore_regions: int = 0  # class-agnostic regions (before expansion per category)
+    ignore_regions: int = 0  # class-agnostic regions, each counted once
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -162,25 +204,11 @@ def _clone(inst: Instance, category_id: int, **changes: Any) -> Instance:
     )
 
 
-def _expand_ignore(
-    inst: Instance, region: int, target: Taxonomy, first_id: int | None
-) -> list[Instance]:
+def _ignore_region(inst: Instance, region: int) -> Instance:
     attrs = dict(inst.attributes)
     attrs["ignore_scope"] = "all"
     attrs["ignore_region"] = region
-    out = []
-    for k, cat in enumerate(target):
-        out.append(
-            _clone(
-                inst,
-                cat.id,
-                iscrowd=True,
-                ignore=True,
-                attributes=dict(attrs),
-                id=None if first_id is None else first_id + k,
-            )
-        )
-    return out
+    return _clone(inst, IGNORE_ALL_ID, iscrowd=True, ignore=True, attributes=attrs)
 
 
 def apply_categories(
@@ -194,8 +222,9 @@ def apply_categories(
 ) -> tuple[Dataset, RemapReport]:
     """Map a dataset built on its source's labels onto ``target`` (glassware by default).
 
-    Instances whose ``category_id`` is :data:`IGNORE_ALL_ID` are class-agnostic ignore regions
-    and are expanded per target category (see the module docstring). Instance ids are kept
+    Instances whose ``category_id`` is :data:`IGNORE_ALL_ID`, or whose label the map sends to
+    ``__ignore__``, are class-agnostic ignore regions and stay one instance each (see the module
+    docstring). Instance ids are kept
     where the source had them. Raises :class:`LabglassError` listing every unknown label with
     its count unless ``drop_unknown``.
     """
@@ -251,7 +280,7 @@ def apply_categories(
         for inst in img.instances:
             cid = inst.category_id
             if cid == IGNORE_ALL_ID or resolve.get(cid, -1) == IGNORE_ALL_ID:
-                new.extend(_expand_ignore(inst, region, target, None))
+                new.append(_ignore_region(inst, region))
                 region += 1
                 report.ignore_regions += 1
                 continue
@@ -269,20 +298,13 @@ def apply_categories(
 
 
 def collapse_ignore_regions(img: Image) -> tuple[list[Instance], list[Instance]]:
-    """Split an image's instances into (ordinary, one representative per class-agnostic region).
+    """Split an image's instances into (ordinary, class-agnostic ignore regions).
 
-    The per-category copies made by :func:`apply_categories` share ``ignore_region``; writers of
-    formats with an ``__ignore__`` label write one shape per region from the representative.
+    Writers of formats with an ``__ignore__`` label write one shape per region, those without
+    one drop it (counted once).
     """
-    ordinary: list[Instance] = []
-    regions: dict[Any, Instance] = {}
-    for inst in img.instances:
-        if inst.ignore and inst.attributes.get("ignore_scope") == "all":
-            key = inst.attributes.get("ignore_region")
-            regions.setdefault(key, inst)
-        else:
-            ordinary.append(inst)
-    return ordinary, list(regions.values())
+    ordinary = [inst for inst in img.instances if not inst.ignore_all]
+    return ordinary, [inst for inst in img.instances if inst.ignore_all]
 
 
 def public_attributes(inst: Instance) -> dict[str, Any]:

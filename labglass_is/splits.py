@@ -2,7 +2,12 @@
 
 Frames of one video (or one near-duplicate cluster, or one scene) are near-copies of each
 other, so they must all land in the same split: the group is the unit of assignment and no
-group ever straddles splits. Within that hard constraint the per-category instance counts are
+group ever straddles splits. Groups come from each image's provenance; for annotated frames
+that carry none (the LabelMe tool and hand-made COCO files keep no video or frame), it is
+joined from the frames manifest by file name (:func:`split_and_audit`'s ``manifest``), and
+near-duplicate clusters can be computed from the pixels (:func:`cluster_from_images`). Grouping
+by ``image`` (every image its own group) is allowed, with a warning: near-duplicate frames may
+then land in different splits. Within that hard constraint the per-category instance counts are
 brought as close to the ratios as possible:
 
 1. iterative stratification (Sechidis et al., 2011) over groups: repeatedly take the category
@@ -33,7 +38,13 @@ from .atomic import write_json, write_text
 from .dataset import Dataset, Image
 from .errors import LabglassError
 
-GROUP_KEYS = ("video", "cluster", "scene")
+GROUP_KEYS = ("video", "cluster", "scene", "image")
+#: pHash bits within which two images are one near-duplicate cluster (as ``labglass frames``)
+CLUSTER_HAMMING = 8
+IMAGE_GROUP_WARNING = (
+    "grouping by image: near-duplicate frames (e.g. neighbouring frames of one video) may land "
+    "in different splits and leak; group by video or cluster where the frames allow"
+)
 SPLIT_NAMES = {2: ("train", "test"), 3: ("train", "val", "test")}
 SLENDER_WEIGHT = 2.0
 IMAGE_WEIGHT = 0.5
@@ -52,16 +63,18 @@ def _key_of(img: Image, key: str) -> str | None:
         return None if prov.cluster_id is None else f"cluster:{prov.cluster_id}"
     if key == "scene":
         return None if prov.scene_id is None else f"scene:{prov.scene_id}"
-    raise LabglassError(f"unknown group key {key!r}; use video, cluster or scene (or a+b)")
+    if key == "image":
+        return f"image:{img.id}"
+    raise LabglassError(f"unknown group key {key!r}; use video, cluster, scene or image (or a+b)")
 
 
 def parse_group_by(group_by: str) -> tuple[str, ...]:
-    """``"video"``, ``"cluster"``, ``"scene"`` or a ``+``-joined union such as ``video+cluster``
-    (images sharing any of the keys end up in one group)."""
+    """``"video"``, ``"cluster"``, ``"scene"``, ``"image"`` or a ``+``-joined union such as
+    ``video+cluster`` (images sharing any of the keys end up in one group)."""
     keys = tuple(k.strip() for k in group_by.split("+") if k.strip())
     if not keys or any(k not in GROUP_KEYS for k in keys):
         raise LabglassError(
-            f"invalid --group-by {group_by!r}; use video, cluster, scene or a union like "
+            f"invalid --group-by {group_by!r}; use video, cluster, scene, image or a union like "
             "video+cluster"
         )
     return keys
@@ -87,7 +100,9 @@ def image_groups(ds: Dataset, group_by: str = "video") -> dict[int, str]:
             if v is None:
                 field_name = {"video": "video_id", "cluster": "cluster_id", "scene": "scene_id"}[k]
                 raise LabglassError(
-                    f"has no provenance {field_name}, so it cannot be grouped by {k}",
+                    f"has no provenance {field_name}, so it cannot be grouped by {k} (join it "
+                    "from the frames with --manifest frames/manifest.jsonl, or group by "
+                    "cluster, which is computed from the images when missing)",
                     record=f"image {img.id} ({img.file_name})",
                 )
             found.append(v)
@@ -156,6 +171,9 @@ class SplitReport:
     warnings: list[str] = field(default_factory=list)
     leaks: list[Leak] = field(default_factory=list)
     audit: dict[str, Any] = field(default_factory=dict)
+    #: where the groups' provenance came from when it was not in the dataset: the manifest join
+    #: (images matched by file name) and how many images got clusters computed from pixels
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -460,6 +478,8 @@ def split_dataset(
     report = _make_report(
         ds, names, r, group_by, seed, counts, images, assign, baseline, cat_ids, slender
     )
+    if "image" in parse_group_by(group_by):
+        report.warnings.insert(0, IMAGE_GROUP_WARNING)
     return SplitResult(splits, assignment, group_of, group_split, report)
 
 
@@ -540,23 +560,47 @@ def _make_report(
 # --------------------------------------------------------------------------- leak audit
 
 
-def _image_hash(path: Path, split: str, file_name: str) -> int:
+def _image_hash(path: Path, record: str) -> int:
     import cv2
 
     from . import imagehash
 
     if not path.is_file():
         raise LabglassError(
-            "image not found (pass --images with the image root)",
-            path=path,
-            record=f"split {split}, file_name {file_name}",
+            "image not found (pass --images with the image root)", path=path, record=record
         )
     gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if gray is None:
-        raise LabglassError(
-            "not a readable image", path=path, record=f"split {split}, file_name {file_name}"
-        )
+        raise LabglassError("not a readable image", path=path, record=record)
     return imagehash.phash(imagehash.analysis_image(gray))
+
+
+def cluster_from_images(
+    ds: Dataset, images_root: str | Path, max_hamming: int = CLUSTER_HAMMING
+) -> int:
+    """Give every image without a cluster id the near-duplicate cluster of its pixels.
+
+    The clusters are those of ``labglass frames``: pHash on the same analysis image, images
+    within ``max_hamming`` bits linked transitively. New ids start after the largest id already
+    present, so clusters joined from a manifest keep theirs. Returns how many images got one.
+    """
+    from .frames.dedup import cluster_ids
+
+    todo = [img for img in ds.images if img.provenance.cluster_id is None]
+    if not todo:
+        return 0
+    root = Path(images_root)
+    hashes = np.array(
+        [_image_hash(root / im.file_name, f"image {im.id} ({im.file_name})") for im in todo],
+        dtype=np.uint64,
+    )
+    known = [
+        img.provenance.cluster_id for img in ds.images if img.provenance.cluster_id is not None
+    ]
+    first = max(known, default=-1) + 1
+    for img, c in zip(todo, cluster_ids(hashes, max_hamming).tolist()):
+        img.provenance.cluster_id = first + int(c)
+    return len(todo)
 
 
 def audit_leaks(
@@ -628,7 +672,10 @@ def _hash_leaks(splits: dict[str, Dataset], root: Path, threshold: int) -> list[
     hashes: dict[str, np.ndarray] = {}
     for name in names:
         hashes[name] = np.array(
-            [_image_hash(root / img.file_name, name, img.file_name) for img in splits[name].images],
+            [
+                _image_hash(root / img.file_name, f"split {name}, file_name {img.file_name}")
+                for img in splits[name].images
+            ],
             dtype=np.uint64,
         )
     out = []
@@ -789,6 +836,7 @@ class SplitRun:
     paths: dict[str, Path]
     warnings: list[str] = field(default_factory=list)
     audited: bool = True
+    notes: list[str] = field(default_factory=list)
 
 
 def split_and_audit(
@@ -802,11 +850,44 @@ def split_and_audit(
     default_images: str | Path = ".",
     threshold: int = 6,
     audit: bool = True,
+    manifest: str | Path | None = None,
+    cluster_hamming: int = CLUSTER_HAMMING,
 ) -> SplitRun:
     """Split ``ds``, audit the splits for leaks, and write split files with the audit in the
     report. ``images`` is the image root (else ``default_images`` when the images are there;
-    without images the audit checks file names and groups only, and says so in ``warnings``)."""
+    without images the audit checks file names and groups only, and says so in ``warnings``).
+
+    ``manifest`` (a ``labglass frames`` manifest) first gives the images the provenance of the
+    frames of the same file name (:func:`~labglass_is.frames.join_manifest`, in place). Grouping
+    by cluster when images have no cluster id computes their clusters from the pixels
+    (:func:`cluster_from_images`, ``cluster_hamming`` bits), which needs the images.
+    """
+    from .frames.provenance import join_manifest
+
+    provenance: dict[str, Any] = {}
+    notes: list[str] = []
+    if manifest is not None:
+        joined = join_manifest(ds, manifest)
+        provenance["manifest"] = joined.to_dict()
+        notes.append(joined.summary())
+    lacking = [img for img in ds.images if img.provenance.cluster_id is None]
+    if "cluster" in parse_group_by(group_by) and lacking:
+        root, _ = audit_images_root(images, default_images, lacking[0].file_name)
+        if root is None:
+            raise LabglassError(
+                f"{len(lacking)} image(s) have no cluster id and their files are not under "
+                f"{default_images} to compute clusters from: pass --images with the image "
+                "root, or --manifest frames/manifest.jsonl",
+                record=f"image {lacking[0].id} ({lacking[0].file_name})",
+            )
+        n = cluster_from_images(ds, root, cluster_hamming)
+        provenance["clusters_computed"] = {"images": n, "max_hamming": cluster_hamming}
+        notes.append(
+            f"{n} image(s) had no cluster id: near-duplicate clusters computed from the images "
+            f"(pHash within {cluster_hamming} bits)"
+        )
     result = split_dataset(ds, ratios=ratios, group_by=group_by, seed=seed)
+    result.report.provenance = provenance
     leaks: list[Leak] = []
     warnings: list[str] = []
     if audit:
@@ -822,4 +903,6 @@ def split_and_audit(
         if note:
             warnings.append(note)
     paths = write_split(result, out_dir)
-    return SplitRun(result=result, leaks=leaks, paths=paths, warnings=warnings, audited=audit)
+    return SplitRun(
+        result=result, leaks=leaks, paths=paths, warnings=warnings, audited=audit, notes=notes
+    )

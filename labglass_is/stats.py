@@ -90,7 +90,8 @@ def compute_stats(ds_or_splits: Dataset | dict[str, Dataset]) -> dict[str, Any]:
     ds, splits = _as_splits(ds_or_splits)
     tax = ds.taxonomy
     measures: list[InstanceMeasures] = []
-    crowd = ignore = 0
+    counts = ds.counts()  # every command's counts: a class-agnostic ignore region once
+    box_only: Counter[int] = Counter()
     per_image: list[int] = []
     images_with: Counter[int] = Counter()
     co = np.zeros((len(tax), len(tax)), dtype=np.int64)
@@ -101,14 +102,13 @@ def compute_stats(ds_or_splits: Dataset | dict[str, Dataset]) -> dict[str, Any]:
         n = 0
         present: set[int] = set()
         for inst in img.instances:
-            if inst.iscrowd:
-                crowd += 1
-                continue
-            if inst.ignore:
-                ignore += 1
+            if inst.iscrowd or inst.ignore:
                 continue
             n += 1
             present.add(inst.category_id)
+            if inst.box_only:  # an object without a mask: counted, not measured
+                box_only[inst.category_id] += 1
+                continue
             area, boundary, elong = measure_instance(inst.mask(img.height, img.width))
             measures.append(InstanceMeasures(img.id, inst.category_id, area, boundary, elong))
         per_image.append(n)
@@ -138,7 +138,8 @@ def compute_stats(ds_or_splits: Dataset | dict[str, Dataset]) -> dict[str, Any]:
                 "id": c.id,
                 "name": c.name,
                 "slender": c.slender,
-                "instances": len(ms),
+                "instances": len(ms) + box_only[c.id],
+                "box_only_instances": box_only[c.id],
                 "images": int(images_with[c.id]),
                 "area": summary([m.area for m in ms]),
                 "boundary_px": summary([m.boundary_px for m in ms]),
@@ -154,9 +155,10 @@ def compute_stats(ds_or_splits: Dataset | dict[str, Dataset]) -> dict[str, Any]:
     prov = [img.provenance for img in ds.images]
     return {
         "images": len(ds.images),
-        "instances": len(measures),
-        "crowd_regions": crowd,
-        "ignore_regions": ignore,
+        "instances": counts["instances"],
+        "box_only_instances": counts["box_only"],
+        "crowd_regions": counts["crowd_regions"],
+        "ignore_regions": counts["ignore_regions"],
         "categories_present": sum(1 for c in categories if c["instances"]),
         "image_sizes": dict(sizes.most_common()),
         "instances_per_image": {
@@ -333,6 +335,14 @@ def card_markdown(stats: dict[str, Any], plots: dict[str, str], title: str) -> s
         f"| instances (crowd and ignore regions excluded) | {stats['instances']} |",
         f"| crowd regions / ignore regions | {stats['crowd_regions']} / "
         f"{stats['ignore_regions']} |",
+        *(
+            [
+                f"| of the instances, box-only (no mask, not measured) | "
+                f"{stats['box_only_instances']} |"
+            ]
+            if stats.get("box_only_instances")
+            else []
+        ),
         f"| categories with instances | {stats['categories_present']} |",
         f"| image sizes | {_sizes(stats['image_sizes'])} |",
         f"| instances per image: mean / median / max | {_fmt(ipi['mean'], 2)} / "

@@ -9,7 +9,14 @@ Checks (code -> severity):
 * ``rle_size_mismatch`` (error): an RLE whose size is not the image size.
 * ``unknown_category`` (error): a ``category_id`` not in the category set.
 * ``image_missing`` / ``image_unreadable`` (error), ``image_size_mismatch`` (error): the
-  annotated size disagrees with the image file.
+  annotated size disagrees with the image file *as displayed* (EXIF orientation applied, the
+  frame annotation tools and Ultralytics place labels in).
+* ``exif_orientation`` (warning): the image file's EXIF orientation turns or mirrors it, so its
+  stored pixels differ from what is displayed (for orientations 5-8 the stored size is the
+  displayed size transposed); tools that ignore EXIF see another frame.
+* ``degenerate_box`` (error): a box-only instance whose bbox has no width or height.
+* ``background_category`` / ``category_ids_shifted`` (warning): a COCO background category
+  (labelme2coco's ``_background_``, id 0) was dropped, or ids below 1 were shifted up.
 * ``duplicate_image_id`` / ``duplicate_annotation_id`` (error), ``duplicate_file_name``
   (warning).
 * ``empty_image`` (warning): no instance at all (allowed, but often a forgotten frame).
@@ -35,7 +42,7 @@ from tqdm import tqdm
 from . import masks
 from .dataset import Dataset, Image, Instance
 from .errors import LabglassError
-from .io._common import image_source, read_json
+from .io._common import image_source, probe_image, read_json
 from .label_map import apply_categories
 
 ERROR = "error"
@@ -161,8 +168,6 @@ def _polygon_findings(img: Image, inst: Instance, where: dict[str, Any], rec: st
 def _image_findings(
     img: Image, images_dir: Path | None, check_pixels: bool, where: dict[str, Any]
 ) -> list[Finding]:
-    from PIL import Image as PILImage
-
     path = image_source(img, images_dir)
     if path is None:
         return []
@@ -178,10 +183,7 @@ def _image_findings(
             )
         ]
     try:
-        with PILImage.open(path) as im:
-            size = im.size
-            if check_pixels:
-                im.load()  # decodes: catches truncated files that open() accepts
+        probe = probe_image(path, decode=check_pixels)  # decoding catches truncated files
     except (OSError, ValueError, SyntaxError) as exc:
         return [
             Finding(
@@ -192,18 +194,58 @@ def _image_findings(
                 **where,
             )
         ]
-    if tuple(size) != (img.width, img.height):
-        return [
+    out: list[Finding] = []
+    stored = (probe.stored_width, probe.stored_height)
+    shown = probe.size
+    if probe.orientation != 1:
+        turn = (
+            f"stored {stored[0]}x{stored[1]}, displayed {shown[0]}x{shown[1]}"
+            if probe.turned
+            else "displayed turned or mirrored"
+        )
+        out.append(
+            Finding(
+                WARNING,
+                record=rec,
+                code="exif_orientation",
+                message=f"EXIF orientation {probe.orientation}: {turn}; labels belong to the "
+                "displayed frame, tools that ignore EXIF see another one",
+                **where,
+            )
+        )
+    if shown != (img.width, img.height):
+        why = (
+            ": the stored size, without the EXIF orientation applied"
+            if probe.turned and stored == (img.width, img.height)
+            else ""
+        )
+        out.insert(
+            0,
             Finding(
                 ERROR,
                 record=rec,
                 code="image_size_mismatch",
-                message=f"annotation says {img.width}x{img.height}, image file is "
-                f"{size[0]}x{size[1]}",
+                message=f"annotation says {img.width}x{img.height}{why}, the image file is "
+                f"{shown[0]}x{shown[1]} as displayed",
                 **where,
-            )
-        ]
-    return []
+            ),
+        )
+    return out
+
+
+def _box_findings(img: Image, inst: Instance, where: dict[str, Any], rec: str) -> list[Finding]:
+    x, y, w, h = inst.source_bbox  # type: ignore[misc]
+    if w > 0 and h > 0:
+        return []
+    return [
+        Finding(
+            ERROR,
+            record=rec,
+            code="degenerate_box",
+            message=f"box-only instance has an empty bbox [{x}, {y}, {w}, {h}]",
+            **where,
+        )
+    ]
 
 
 def validate_dataset(
@@ -290,7 +332,7 @@ def validate_dataset(
                         )
                     )
                 seen_ann[inst.id] = 1
-            if inst.category_id not in cat_ids:
+            if inst.category_id not in cat_ids and not inst.ignore_all:
                 findings.append(
                     Finding(
                         ERROR,
@@ -300,6 +342,9 @@ def validate_dataset(
                         **iw,
                     )
                 )
+            if inst.box_only:
+                findings.extend(_box_findings(img, inst, iw, rec))
+                continue
             if inst.polygons:
                 findings.extend(_polygon_findings(img, inst, iw, rec))
                 rle = masks.polygons_to_rle(inst.polygons, img.height, img.width)
@@ -413,7 +458,9 @@ def validate_path(
         if name == "coco":
             # read leniently, so duplicate ids and short polygons become findings, not a stop
             doc, pre = _coco_duplicates(path, read_json(path))
-            ds = dataset_from_coco(doc, path, strict=False)
+            notes: Counter = Counter()
+            ds = dataset_from_coco(doc, path, strict=False, notes=notes)
+            pre.extend(_category_findings(path, notes))
         else:
             # the readers that look at image files need the folder (VIA for sizes)
             opts: ReadOptions | None = None
@@ -422,7 +469,7 @@ def validate_path(
             elif name == "mask_png":
                 opts = MaskPngReadOptions(images_dir=images)
             raw, _ = read_dataset(name, path, opts)
-            # expand class-agnostic ignore regions onto the source's own categories
+            # the source's own categories; a class-agnostic ignore region stays one instance
             ds, _ = apply_categories(raw, keep_categories=True, source=path)
     except LabglassError as exc:
         return None, [
@@ -432,6 +479,35 @@ def validate_path(
         ds, images, overlap_threshold=overlap_threshold, check_pixels=check_pixels, source=path
     )
     return ds, pre + found
+
+
+def _category_findings(path: Path, notes: Counter) -> list[Finding]:
+    """The COCO reader's category repairs, as warnings: the file is read, but not as stored."""
+    out = []
+    for key, n in sorted(notes.items()):
+        if key.startswith("background_category_dropped:"):
+            what = key.split(":", 1)[1]
+            out.append(
+                Finding(
+                    WARNING,
+                    str(path),
+                    "categories",
+                    "background_category",
+                    f"background category {what} dropped: a background class is not a category",
+                )
+            )
+        elif key.startswith("category_ids_shifted_by:"):
+            out.append(
+                Finding(
+                    WARNING,
+                    str(path),
+                    "categories",
+                    "category_ids_shifted",
+                    f"category ids start below 1 (0 is never a category): {n} ids shifted by "
+                    f"{key.split(':', 1)[1]}",
+                )
+            )
+    return out
 
 
 def summarize(findings: list[Finding]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from conftest import fixture_path
 from labglass_is import masks
 from labglass_is.conversion import convert
 from labglass_is.io.coco import dataset_to_coco, read_coco
+from labglass_is.io.options import YoloSegWriteOptions
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +81,16 @@ def _compare(orig, back, *, crowd_kept: bool, min_iou: float) -> list[float]:
 
 
 def test_coco_yolo_coco(coco_path, tmp_path) -> None:
-    rep = convert(coco_path, tmp_path / "yolo", "coco", "yolo_seg", keep_categories=True)
+    # the fixture has no images: labels only, asked for (without it, an error naming them)
+    rep = convert(
+        coco_path,
+        tmp_path / "yolo",
+        "coco",
+        "yolo_seg",
+        keep_categories=True,
+        write_options=YoloSegWriteOptions(labels_only=True),
+    )
+    assert rep.image_files == {"not_written": 100}
     # YOLO-seg cannot hold crowd RLE: reported loudly, with the count
     assert rep.lossy["crowd_regions_dropped"] == 9
     assert "LOSSY: 9 crowd regions left out" in rep.summary()
@@ -102,7 +112,13 @@ def test_coco_yolo_coco(coco_path, tmp_path) -> None:
 def test_coco_fmt_coco_is_lossless(coco_path, tmp_path, fmt) -> None:
     mid = tmp_path / fmt
     rep = convert(coco_path, mid, "coco", fmt, keep_categories=True)
-    assert rep.lossless, rep.summary()
+    if fmt == "labelme":
+        # every annotation kept; the fixture has no images, which the report says (labelme
+        # could not open these files), so it is not called lossless
+        assert rep.lossy == {"images_unresolved": 100} and rep.image_files == {"missing": 100}
+        assert "LOSSY: 100 images found nowhere" in rep.summary()
+    else:
+        assert rep.lossless, rep.summary()
     # CVAT and LabelMe carry label names only; the COCO file as category set restores the ids
     convert(mid, tmp_path / "back.json", fmt, "coco", categories=coco_path)
     orig, back = read_coco(coco_path), read_coco(tmp_path / "back.json")

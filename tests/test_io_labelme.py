@@ -15,7 +15,7 @@ from PIL import ImageDraw
 
 from labglass_is import masks
 from labglass_is.conversion import convert
-from labglass_is.dataset import Dataset, Image, Instance
+from labglass_is.dataset import IGNORE_ALL_ID, Dataset, Image, Instance
 from labglass_is.io.coco import read_coco
 from labglass_is.io.labelme import load_labelme, write_labelme
 from labglass_is.label_map import apply_categories, load_categories
@@ -79,10 +79,11 @@ def test_ignore_regions_and_groups(labelme_vs_reference) -> None:
     ds, _ = labelme_vs_reference
     img = ds.images[0]
     ignore = [i for i in img.instances if i.ignore]
-    # one __ignore__ region, expanded once per category so COCOeval ignores it for every class
-    assert len(ignore) == len(ds.taxonomy)
-    assert {i.attributes["ignore_region"] for i in ignore} == {0}
-    assert all(i.iscrowd for i in ignore)
+    # one __ignore__ region, stored once, class-agnostic (only COCO output spells it out per
+    # category, the form COCOeval honours for every class)
+    assert len(ignore) == 1 and ignore[0].category_id == IGNORE_ALL_ID
+    assert ignore[0].attributes["ignore_region"] == 0 and ignore[0].iscrowd
+    assert ds.counts()["ignore_regions"] == 2  # the fixture's two files with __ignore__
     person = [i for i in img.instances if not i.ignore and i.category_id == 15]
     assert sorted(len(i.polygons) for i in person) == [1, 2]  # group_id 0 -> one instance
 

@@ -181,7 +181,7 @@ def test_cvat_pair(ds: Dataset) -> None:
 @given(datasets())
 def test_yolo_seg_pair(ds: Dataset) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        rep = write_yolo_seg(ds, Path(tmp), image_root=None)
+        rep = write_yolo_seg(ds, Path(tmp), labels_only=True)
         back, _ = load_yolo_seg(Path(tmp))
     n_crowd = sum(i.iscrowd for _, i in ds.iter_instances())
     assert rep.lossy["crowd_regions_dropped"] == n_crowd

@@ -101,7 +101,10 @@ def test_readers_return_the_sources_own_labels() -> None:
     assert any(i.category_id == IGNORE_ALL_ID for _, i in ds.iter_instances())
     mapped, rep = apply_categories(ds, keep_categories=True)
     assert rep.ignore_regions >= 1
-    assert all(i.category_id != IGNORE_ALL_ID for _, i in mapped.iter_instances())
+    # each region stays one class-agnostic instance after mapping, counted once everywhere
+    regions = [i for _, i in mapped.iter_instances() if i.category_id == IGNORE_ALL_ID]
+    assert len(regions) == rep.ignore_regions == mapped.counts()["ignore_regions"]
+    assert all(i.ignore and i.iscrowd for i in regions)
 
 
 def test_unknown_and_one_way_formats() -> None:

@@ -91,11 +91,18 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
+#: distributions that install a framework under another name (same module, other packaging)
+_DIST_ALIASES = {"ultralytics": ("ultralytics", "ultralytics-opencv-headless")}
+
+
 def package_version(dist: str) -> str | None:
-    try:
-        return importlib.metadata.version(dist)
-    except importlib.metadata.PackageNotFoundError:
-        return None
+    """The installed version of ``dist`` (or of a distribution packaging the same module)."""
+    for name in _DIST_ALIASES.get(dist, (dist,)):
+        try:
+            return importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return None
 
 
 def require_module(module: str, what: str, install: str) -> None:

@@ -13,11 +13,12 @@ if TYPE_CHECKING:
 
 def register(sub: argparse._SubParsersAction) -> None:
     # spelled out rather than imported from the registry, so `labglass --help` stays fast
-    readable = "coco, labelme, cvat, via, yolo_seg, mask_png"
+    readable = "coco, labelme, cvat, via, yolo_seg, mask_png, labpics"
     writable = "coco, labelme, cvat, yolo_seg"
     p = sub.add_parser(
         "convert",
-        help="convert annotations between COCO, LabelMe, CVAT, VIA, YOLO-seg and mask PNGs",
+        help="convert annotations between COCO, LabelMe, CVAT, VIA, YOLO-seg, mask PNGs and "
+        "LabPics",
         description=(
             "Read annotations, map their labels onto the target categories (the 21 glassware "
             "categories unless --categories/--keep-categories), and write another format. "
@@ -56,9 +57,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="symlink images into the YOLO-seg layout instead of copying",
     )
+    p.add_argument(
+        "--labels-only",
+        action="store_true",
+        help="YOLO-seg output: write the labels without the images (otherwise an image with "
+        "no file to copy is an error)",
+    )
     p.add_argument("--report", type=Path, help="also save the conversion report as JSON here")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--label-attribute", help="VIA: the region attribute holding the label")
+    p.add_argument(
+        "--default-label",
+        metavar="NAME",
+        help="VIA: the label of regions without one (e.g. empty region_attributes)",
+    )
+    p.add_argument(
+        "--manifest",
+        type=Path,
+        help="manifest.jsonl of `labglass frames`: give the images the provenance (video, "
+        "frame, cluster) of the frame of the same file name, for split --group-by",
+    )
     p.add_argument(
         "--mask-label",
         default="object",
@@ -113,6 +131,7 @@ def _run(args: argparse.Namespace) -> int:
         drop_unknown=args.drop_unknown,
         read_options=_read_options(src_fmt, args),
         write_options=_write_options(dst_fmt, args),
+        manifest=args.manifest,
     )
     if args.report:
         write_json(args.report, report.to_dict())
@@ -134,7 +153,11 @@ def _read_options(fmt: str, args: argparse.Namespace) -> ReadOptions | None:
     if fmt == "cvat":
         return o.CvatReadOptions(images_dir=args.images)
     if fmt == "via":
-        return o.ViaReadOptions(images_dir=args.images, label_attribute=args.label_attribute)
+        return o.ViaReadOptions(
+            images_dir=args.images,
+            label_attribute=args.label_attribute,
+            default_label=args.default_label,
+        )
     if fmt == "mask_png":
         return o.MaskPngReadOptions(
             images_dir=args.images,
@@ -155,5 +178,7 @@ def _write_options(fmt: str, args: argparse.Namespace) -> WriteOptions | None:
             image_root=args.images, embed_images=args.embed_images, rle_as=args.rle_as
         )
     if fmt == "yolo_seg":
-        return o.YoloSegWriteOptions(image_root=args.images, link=args.link_images)
+        return o.YoloSegWriteOptions(
+            image_root=args.images, link=args.link_images, labels_only=args.labels_only
+        )
     return None

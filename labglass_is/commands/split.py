@@ -39,8 +39,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--group-by",
         default=None,
-        help="video, cluster, scene, or a union such as video+cluster (default video; with "
-        "--audit: also check that no such group is in two splits)",
+        help="video, cluster, scene, image, or a union such as video+cluster (default video; "
+        "with --audit: also check that no such group is in two splits). Clusters missing "
+        "from the dataset are computed from the images; 'image' (one group per image) warns "
+        "that near-duplicate frames may leak",
+    )
+    p.add_argument(
+        "--manifest",
+        type=Path,
+        default=None,
+        help="manifest.jsonl of `labglass frames`: join the frames' provenance (video, frame, "
+        "cluster) onto the images by file name, for datasets annotated without it (with "
+        "--audit: onto the split files, for --group-by)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
@@ -80,6 +90,11 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.audit is not None:
         splits = read_splits(args.audit)
+        if args.manifest is not None:  # splits made elsewhere: their groups come from the frames
+            from ..frames.provenance import join_manifest
+
+            for split in splits.values():
+                print(join_manifest(split, args.manifest).summary())
         sample = next((im.file_name for s in splits.values() for im in s.images), None)
         root, note = audit_images_root(args.images, args.audit, sample)
         leaks = audit_leaks(splits, root, args.threshold, group_by=args.group_by)
@@ -102,7 +117,11 @@ def _run(args: argparse.Namespace) -> int:
         default_images=args.dataset if args.dataset.is_dir() else args.dataset.parent,
         threshold=args.threshold,
         audit=not args.no_audit,
+        manifest=args.manifest,
     )
+    if not args.json:
+        for note in run.notes:
+            print(note)
     for note in run.warnings:
         print(f"labglass split: warning: {note}", file=sys.stderr)
     rep = run.result.report

@@ -64,18 +64,33 @@ def _run(args: argparse.Namespace) -> int:
     findings = sorted(findings, key=lambda f: f.severity != ERROR)
     summary = summarize(findings)
     n_img = 0 if ds is None else len(ds.images)
-    n_inst = 0 if ds is None else ds.num_instances
+    # counted as convert and stats count them (Dataset.counts): an ignore region once
+    counts = {} if ds is None else ds.counts()
+    n_inst = counts.get("instances", 0)
     lines = [f.one_line() for f in findings[: args.max_lines]]
     if len(findings) > args.max_lines:
         lines.append(f"... {len(findings) - args.max_lines} more (see --report)")
+    regions = ", ".join(
+        f"{counts[k]} {what}"
+        for k, what in (
+            ("crowd_regions", "crowd region(s)"),
+            ("ignore_regions", "ignore region(s)"),
+            ("box_only", "box-only"),
+        )
+        if counts.get(k)
+    )
     lines.append(
-        f"validated {args.dataset}: {n_img} images, {n_inst} instances: "
+        f"validated {args.dataset}: {n_img} images, {n_inst} instances"
+        f"{f' ({regions})' if regions else ''}: "
         f"{summary['errors']} error(s), {summary['warnings']} warning(s)"
     )
     record = {
         "dataset": str(args.dataset),
         "images": n_img,
         "instances": n_inst,
+        "crowd_regions": counts.get("crowd_regions", 0),
+        "ignore_regions": counts.get("ignore_regions", 0),
+        "box_only_instances": counts.get("box_only", 0),
         "summary": summary,
         "findings": [f.to_dict() for f in findings],
     }

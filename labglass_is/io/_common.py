@@ -7,14 +7,14 @@ import json
 import math
 import os
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .. import masks
-from ..dataset import Image
+from ..dataset import Dataset, Image
 from ..errors import LabglassError
 from ..label_map import IGNORE_ALL_ID, IGNORE_LABEL
 
@@ -132,15 +132,87 @@ def rel_posix(path: Path | str, root: Path | str) -> str:
     return rel.replace(os.sep, "/")
 
 
-def image_size(path: Path) -> tuple[int, int] | None:
-    """(width, height) from the file header, or None if it cannot be read."""
+#: The EXIF tag that says how the stored pixels are to be turned for display.
+EXIF_ORIENTATION = 0x0112
+#: Orientations that turn the picture by 90 degrees, so the displayed width is the stored height.
+TRANSPOSING_ORIENTATIONS = (5, 6, 7, 8)
+
+
+@dataclass(frozen=True)
+class ImageProbe:
+    """An image file's stored pixel size and its EXIF orientation (1 when it has none)."""
+
+    stored_width: int
+    stored_height: int
+    orientation: int = 1
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) as displayed: what annotation tools, browsers, OpenCV's ``imread``
+        and Ultralytics place labels in (EXIF orientation applied)."""
+        if self.orientation in TRANSPOSING_ORIENTATIONS:
+            return self.stored_height, self.stored_width
+        return self.stored_width, self.stored_height
+
+    @property
+    def turned(self) -> bool:
+        return self.size != (self.stored_width, self.stored_height)
+
+
+def _orientation(im: Any) -> int:
+    try:
+        value = im.getexif().get(EXIF_ORIENTATION, 1)
+    except (OSError, ValueError, SyntaxError, TypeError, KeyError):
+        return 1  # a broken EXIF block: the pixels are shown as stored
+    return int(value) if isinstance(value, int) and 1 <= value <= 8 else 1
+
+
+def probe_image(path: Path, *, decode: bool = False) -> ImageProbe:
+    """Stored size and orientation of an image file; ``decode`` also decodes the pixels (to
+    catch truncated files). Raises PIL's OSError/ValueError/SyntaxError on unreadable files."""
     from PIL import Image as PILImage
 
+    with PILImage.open(path) as im:
+        probe = ImageProbe(int(im.size[0]), int(im.size[1]), _orientation(im))
+        if decode:
+            im.load()
+    return probe
+
+
+def image_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) *as displayed* (EXIF orientation applied), or None if unreadable.
+
+    A phone photo is often stored landscape with orientation 6 and shown portrait; every tool
+    that draws labels on it (and Ultralytics, which checks labels against ``exif_size``) uses
+    the displayed frame, so sizes read for annotations must too.
+    """
     try:
-        with PILImage.open(path) as im:
-            return int(im.size[0]), int(im.size[1])
-    except (OSError, ValueError):
+        return probe_image(path).size
+    except (OSError, ValueError, SyntaxError):
         return None
+
+
+def displayed_image_bytes(data: bytes) -> tuple[bytes, bool]:
+    """The image with its EXIF orientation applied to the pixels, and whether it changed.
+
+    Embedded image data is decoded without looking at EXIF (labelme checks ``imageHeight``
+    against the decoded size), so a turned image is stored turned, as labelme itself does:
+    re-encoded as JPEG at quality 95, or PNG where there is alpha. Unturned bytes stay as they
+    are.
+    """
+    from PIL import Image as PILImage
+    from PIL import ImageOps
+
+    with PILImage.open(io.BytesIO(data)) as im:
+        if _orientation(im) == 1:
+            return data, False
+        turned = ImageOps.exif_transpose(im)
+        buf = io.BytesIO()
+        if "A" in turned.mode:
+            turned.save(buf, format="PNG")
+        else:
+            turned.convert("RGB").save(buf, format="JPEG", quality=95)
+    return buf.getvalue(), True
 
 
 def png_bytes(mask: np.ndarray) -> bytes:
@@ -172,6 +244,21 @@ def image_source(img: Image, image_root: Path | None) -> Path | None:
     if image_root is not None:
         return Path(image_root) / img.file_name
     return img.source_image
+
+
+def without_box_only(ds: Dataset) -> tuple[Dataset, int]:
+    """The dataset less its box-only instances, and how many there were (the input is kept).
+
+    For writers of formats that hold only masks or polygons: a box drawn as a polygon would be
+    scored as a mask, so the instance is left out, counted as ``box_only_dropped``.
+    """
+    n = sum(inst.box_only for _, inst in ds.iter_instances())
+    if not n:
+        return ds, 0
+    images = [
+        replace(img, instances=[i for i in img.instances if not i.box_only]) for img in ds.images
+    ]
+    return Dataset(images=images, taxonomy=ds.taxonomy, info=dict(ds.info)), n
 
 
 def source_category(

@@ -6,6 +6,14 @@ Reading is fast on what COCO files hold in bulk: compressed RLE strings are kept
 checked by a vectorised decode of their run lengths (which also refuses runs that do not cover
 the image, on which pycocotools would write past its buffer), and polygon parts are checked per
 part with numpy rather than per number (traced contours have one vertex per boundary pixel).
+
+Three things real exporters write are read, counted in the notes: ``"segmentation": []`` with a
+``bbox`` (CVAT's COCO export of a rectangle) is a *box-only* instance; a background category
+(labelme2coco's ``_background_``, id 0) is dropped and ids below 1 are shifted up
+(:func:`~labglass_is.label_map.coco_categories`), as are annotation ids below 1 (labelme2coco
+starts at 0, which COCOeval takes for "no match"); and the per-category copies of a class-agnostic
+ignore region that :func:`dataset_to_coco` writes (``attributes.ignore_scope == "all"``) are
+folded back into the one region they stand for (docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -20,9 +28,9 @@ import numpy as np
 
 from .. import masks
 from ..atomic import write_json
-from ..dataset import Dataset, Image, Instance, Provenance
+from ..dataset import IGNORE_ALL_ID, Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
-from ..taxonomy import Taxonomy
+from ..label_map import coco_categories
 
 
 def _num(v: Any, path: Path, rec: str, what: str) -> float:
@@ -166,8 +174,10 @@ def _parse_rle(seg: dict, path: Path, rec: str, h: int, w: int) -> dict[str, Any
 
 
 def _parse_segmentation(
-    seg: Any, path: Path, rec: str, h: int, w: int, strict: bool = True
+    seg: Any, path: Path, rec: str, h: int, w: int, strict: bool = True, has_bbox: bool = False
 ) -> dict[str, Any]:
+    if isinstance(seg, list) and not seg and has_bbox:
+        return {}  # box-only: the bbox is the whole annotation
     if isinstance(seg, list):
         return _parse_polygon(seg, path, rec, strict)
     if isinstance(seg, dict):
@@ -184,19 +194,19 @@ def check_coco_layout(doc: Any, path: Path) -> None:
             raise LabglassError(f"missing or non-list '{key}'", path=path)
 
 
-def dataset_from_coco(doc: Any, path: str | Path = "<coco>", *, strict: bool = True) -> Dataset:
+def dataset_from_coco(
+    doc: Any, path: str | Path = "<coco>", *, strict: bool = True, notes: Counter | None = None
+) -> Dataset:
     """Build the canonical dataset from a parsed COCO instances document.
 
     ``strict=False`` (used by validation) keeps polygon parts with fewer than 3 vertices, so
-    they can be reported as findings instead of stopping the read.
+    they can be reported as findings instead of stopping the read. ``notes`` receives what was
+    read differently from how it is stored (see the module docstring).
     """
     path = Path(path)
+    notes = Counter() if notes is None else notes
     check_coco_layout(doc, path)
-    try:
-        taxonomy = Taxonomy.from_coco(doc["categories"])
-    except (KeyError, TypeError, ValueError):
-        raise LabglassError("categories need integer 'id' and 'name'", path=path) from None
-    cat_ids = set(taxonomy.ids)
+    taxonomy, id_map = coco_categories(doc["categories"], path, notes)
     images: dict[int, Image] = {}
     for i, im in enumerate(doc["images"]):
         rec = f"images[{i}]"
@@ -244,11 +254,20 @@ def dataset_from_coco(doc: Any, path: str | Path = "<coco>", *, strict: bool = T
         iid = _int(ann["image_id"], path, rec, "image_id")
         if iid not in images:
             raise LabglassError(f"unknown image_id {iid}", path=path, record=rec)
-        cid = _int(ann["category_id"], path, rec, "category_id")
-        if cid not in cat_ids:
-            raise LabglassError(f"unknown category_id {cid}", path=path, record=rec)
+        raw_cid = _int(ann["category_id"], path, rec, "category_id")
+        if raw_cid not in id_map:
+            raise LabglassError(f"unknown category_id {raw_cid}", path=path, record=rec)
+        cid = id_map[raw_cid]
+        if cid is None:
+            notes["background_annotations_dropped"] += 1
+            continue
         img = images[iid]
-        seg = _parse_segmentation(ann["segmentation"], path, rec, img.height, img.width, strict)
+        has_bbox = ann.get("bbox") is not None
+        seg = _parse_segmentation(
+            ann["segmentation"], path, rec, img.height, img.width, strict, has_bbox
+        )
+        if not seg:
+            notes["box_only_instances"] += 1
         attrs = dict(ann.get("attributes", {})) if isinstance(ann.get("attributes"), dict) else {}
         img.instances.append(
             Instance(
@@ -264,11 +283,41 @@ def dataset_from_coco(doc: Any, path: str | Path = "<coco>", *, strict: bool = T
                 **seg,
             )
         )
+    low = min(seen_ann, default=1)
+    if low < 1:
+        # COCOeval keeps a match as the GT's id and reads 0 as "unmatched": a GT with id 0
+        # (labelme2coco numbers from 0) could never be found, so ids move up, in order
+        shift = 1 - low
+        notes[f"annotation_ids_shifted_by:+{shift}"] += len(seen_ann)
+        for img in images.values():
+            for inst in img.instances:
+                if inst.id is not None:
+                    inst.id += shift
+    for img in images.values():
+        _fold_ignore_copies(img, notes)
     info = doc.get("info", {}) if isinstance(doc.get("info"), dict) else {}
     return Dataset(images=list(images.values()), taxonomy=taxonomy, info=dict(info))
 
 
-def read_coco(path: str | Path) -> Dataset:
+def _fold_ignore_copies(img: Image, notes: Counter) -> None:
+    """The per-category copies of one class-agnostic ignore region become that one region, at
+    the place of its first copy (the writer's layout, so COCO round-trips)."""
+    kept: list[Instance] = []
+    seen: set[Any] = set()
+    for inst in img.instances:
+        if inst.ignore and inst.attributes.get("ignore_scope") == "all":
+            key = inst.attributes.get("ignore_region")
+            if key in seen:
+                notes["ignore_region_copies_folded"] += 1
+                continue
+            seen.add(key)
+            inst.category_id = IGNORE_ALL_ID
+            inst.iscrowd = True
+        kept.append(inst)
+    img.instances = kept
+
+
+def read_coco(path: str | Path, notes: Counter | None = None) -> Dataset:
     """Read a COCO instances file; LabglassError naming the file (and record) when it is bad."""
     path = Path(path)
     try:
@@ -281,20 +330,28 @@ def read_coco(path: str | Path) -> Dataset:
         raise LabglassError(
             f"not valid JSON (line {exc.lineno}, column {exc.colno})", path=path
         ) from None
-    return dataset_from_coco(doc, path)
+    return dataset_from_coco(doc, path, notes=notes)
 
 
 def dataset_to_coco(ds: Dataset) -> dict[str, Any]:
     """Serialise to a COCO instances document.
 
-    Polygonal instances keep their polygons, RLE instances their compressed RLE; ``area`` is the
-    pycocotools rasterisation, ``bbox`` as COCO computes it. Annotation ids are kept when every
-    instance has one, otherwise renumbered 1..N in image order.
+    Polygonal instances keep their polygons, RLE instances their compressed RLE, box-only
+    instances ``"segmentation": []`` (as CVAT writes them); ``area`` is the pycocotools
+    rasterisation, ``bbox`` as COCO computes it. A class-agnostic ignore region is written once
+    per category, crowd and ignore, the copies sharing ``attributes.ignore_region``: COCOeval
+    ignores a region only for the category it carries. Annotation ids are kept when every
+    instance has one, otherwise renumbered 1..N in image order; the copies of a region take
+    consecutive ids from the region's own id where those are free (so a file this function
+    wrote reads back and writes again with the same ids), else new ids after the largest.
     """
     images = []
     anns = []
     keep_ids = all(inst.id is not None for _, inst in ds.iter_instances())
     next_id = 1
+    n_copies = len(ds.taxonomy)
+    used = {inst.id for _, inst in ds.iter_instances() if not inst.ignore_all}
+    spare = max((i for i in used if i is not None), default=0) + 1
     for img in ds.images:
         entry: dict[str, Any] = {
             "id": img.id,
@@ -310,8 +367,10 @@ def dataset_to_coco(ds: Dataset) -> dict[str, Any]:
         for inst in img.instances:
             if inst.polygons:
                 seg: Any = [masks.polygon_to_coco(p) for p in inst.polygons]
+            elif inst.rle is not None:
+                seg = dict(inst.rle)
             else:
-                seg = dict(inst.rle)  # type: ignore[arg-type]
+                seg = []
             ann: dict[str, Any] = {
                 "id": inst.id if keep_ids else next_id,
                 "image_id": img.id,
@@ -325,8 +384,21 @@ def dataset_to_coco(ds: Dataset) -> dict[str, Any]:
                 ann["ignore"] = 1
             if inst.attributes:
                 ann["attributes"] = dict(inst.attributes)
-            anns.append(ann)
-            next_id += 1
+            if not inst.ignore_all:
+                anns.append(ann)
+                next_id += 1
+                continue
+            if not keep_ids:
+                ids = list(range(next_id, next_id + n_copies))
+                next_id += n_copies
+            else:
+                ids = list(range(inst.id, inst.id + n_copies))  # type: ignore[arg-type]
+                if used.intersection(ids):
+                    ids = list(range(spare, spare + n_copies))
+                used.update(ids)
+                spare = max(spare, ids[-1] + 1) if ids else spare
+            for ann_id, cat in zip(ids, ds.taxonomy):
+                anns.append(dict(ann, id=ann_id, category_id=cat.id, iscrowd=1))
     return {
         "info": dict(ds.info),
         "images": images,
@@ -341,10 +413,12 @@ def write_coco(ds: Dataset, path: str | Path, *, indent: int | None = None) -> P
 
 def load_coco(path: str | Path) -> tuple[Dataset, Counter]:
     """:func:`read_coco` for the format registry: the dataset on its own categories, and notes."""
-    ds = read_coco(path)
     notes: Counter = Counter()
+    ds = read_coco(path, notes)
     for _, inst in ds.iter_instances():
-        if inst.iscrowd:
+        if inst.ignore_all:
+            notes["ignore_regions"] += 1
+        elif inst.iscrowd:
             notes["crowd_regions"] += 1
         if inst.rle is not None:
             notes["rle_instances"] += 1

@@ -10,10 +10,25 @@ make crowd/ignore regions, and the label ``__ignore__`` a class-agnostic ignore 
 Declared labels (``<meta>//<labels>``) form the source category set, in declaration order.
 
 CVAT mask RLE: comma-separated run lengths over the ``width x height`` box at ``left, top``
-(``width = right - left + 1``), row-major, starting with a run of background pixels.
+(``width = right - left + 1``), row-major, starting with a run of background pixels. Real CVAT
+exports often stop before the box ends (the trailing background run left out); such a mask is
+padded with background, as CVAT's own decoder (cvat-core ``rle2Mask``, a zero-filled box)
+reads it, and counted (``short_masks_padded``, a lossy step in the conversion report).
+Datumaro passes the short runs to pycocotools, whose decoder leaves the rest of the box unset
+(not reliably zero). Runs that overflow the box are an error.
 
-Write: one ``annotations.xml``; multi-part instances as shapes with a shared ``group_id``,
-RLE instances as ``<mask>`` (lossless), crowd/ignore as attributes.
+A task export's images carry no ``subset``; the task's ``<subset>`` (when not ``default``) is
+the subset of all of them. A project export's images carry ``subset`` (and ``task_id``).
+
+Write: one ``annotations.xml`` in the layout CVAT itself exports, so that CVAT and Datumaro's
+CVAT importer read it. Images on one subset (or none) make a *task* export
+(``<meta><task>``, images without ``subset``); images on several subsets make a *project*
+export (``<meta><project>`` with one task per subset, each image with ``subset`` and
+``task_id``). Datumaro reads a task file as one subset and skips every image whose ``subset``
+differs from it, so the two must not be mixed. Labels declare the attributes their shapes carry.
+No timestamps or owners are written: the same dataset gives the same bytes. Multi-part
+instances are shapes with a shared ``group_id``, RLE instances ``<mask>`` (lossless),
+crowd/ignore attributes.
 """
 
 from __future__ import annotations
@@ -41,16 +56,28 @@ from ._common import Notes, WriteReport, parts_geometry, source_category
 AREA_TAGS = ("polygon", "box", "mask", "ellipse")
 NON_AREA_TAGS = ("polyline", "points", "cuboid", "skeleton", "tag")
 _TRUE = ("1", "true", "yes")
+#: CVAT's name for "no subset" (a task's ``<subset>`` when none was set).
+DEFAULT_SUBSET = "default"
+#: Attributes written as CVAT checkboxes; every other attribute is declared as text.
+_CHECKBOX_ATTRIBUTES = ("iscrowd", "ignore")
 
 
-def cvat_rle_decode(counts: list[int], width: int, height: int) -> np.ndarray:
-    """CVAT mask RLE (row-major, background first) to a ``(height, width)`` 0/1 array."""
+def cvat_rle_decode(counts: list[int], width: int, height: int, *, pad: bool = False) -> np.ndarray:
+    """CVAT mask RLE (row-major, background first) to a ``(height, width)`` 0/1 array.
+
+    Runs that do not fill the box raise ``ValueError`` unless ``pad``, which fills the rest
+    with background (as CVAT decodes them); runs that overflow it always raise.
+    """
     total = width * height
-    if sum(counts) != total:
-        raise ValueError(f"runs sum to {sum(counts)}, box has {total} pixels")
+    covered = sum(counts)
+    if covered > total or covered < total and not pad:
+        raise ValueError(f"runs sum to {covered}, box has {total} pixels")
     values = np.zeros(len(counts), dtype=np.uint8)
     values[1::2] = 1
-    return np.repeat(values, counts).reshape(height, width)
+    flat = np.repeat(values, counts)
+    if covered < total:
+        flat = np.concatenate([flat, np.zeros(total - covered, dtype=np.uint8)])
+    return flat.reshape(height, width)
 
 
 def cvat_rle_encode(crop: np.ndarray) -> list[int]:
@@ -111,7 +138,9 @@ def _ellipse(cx: float, cy: float, rx: float, ry: float, deg: float) -> np.ndarr
     return _rotate(poly, deg)
 
 
-def _geometry(el: ET.Element, h: int, w: int, path: Path, rec: str) -> tuple[Any, str]:
+def _geometry(
+    el: ET.Element, h: int, w: int, path: Path, rec: str, notes: Notes
+) -> tuple[Any, str]:
     tag = el.tag
     if tag == "polygon":
         return _points(el.get("points"), path, rec), "poly"
@@ -133,9 +162,11 @@ def _geometry(el: ET.Element, h: int, w: int, path: Path, rec: str) -> tuple[Any
         counts = [int(c) for c in (el.get("rle") or "").replace(" ", "").split(",") if c != ""]
         if any(c < 0 for c in counts):
             raise ValueError("negative run")
-        crop = cvat_rle_decode(counts, bw, bh)
+        crop = cvat_rle_decode(counts, bw, bh, pad=True)
     except ValueError as exc:
         raise LabglassError(f"bad mask 'rle' ({exc})", path=path, record=rec) from None
+    if sum(counts) < bw * bh:
+        notes["short_masks_padded"] += 1
     full = np.zeros((h, w), dtype=np.uint8)
     ys0, xs0 = max(0, top), max(0, left)
     ys1, xs1 = min(h, top + bh), min(w, left + bw)
@@ -171,6 +202,7 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
         raise LabglassError(
             "this is CVAT for video (<track>); export 'CVAT for images 1.1'", path=path
         )
+    task_subset = (root.findtext("./meta/task/subset") or "").strip()
     images: list[Image] = []
     seen_ids: set[int] = set()
     for k, im in enumerate(root.iterfind("image")):
@@ -199,7 +231,7 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
             label = el.get("label")
             if not label:
                 raise LabglassError("shape without 'label'", path=path, record=srec)
-            geom, kind = _geometry(el, h, w, path, srec)
+            geom, kind = _geometry(el, h, w, path, srec, notes)
             attrs: dict[str, Any] = {}
             for a in el.iterfind("attribute"):
                 if a.get("name"):
@@ -249,6 +281,8 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
         attrs = {}
         if im.get("subset"):
             attrs["subset"] = im.get("subset")
+        elif task_subset and task_subset != DEFAULT_SUBSET:
+            attrs["subset"] = task_subset
         images.append(
             Image(
                 id=iid,
@@ -270,16 +304,14 @@ def _fmt(v: float) -> str:
 
 def _shape_elements(
     inst: Instance, label: str, group: int, h: int, w: int
-) -> tuple[list[ET.Element], bool]:
+) -> tuple[list[ET.Element], dict[str, str]]:
+    """The shapes of one instance, and the attributes they carry (name -> text)."""
     attrs = public_attributes(inst)
-    common = {
-        "label": label,
-        "source": str(attrs.pop("source", "manual")),
-        "occluded": "1" if attrs.pop("occluded", False) in (True, "1", "true") else "0",
-        "z_order": str(int(attrs.pop("z_order", 0) or 0)),
-    }
+    source = str(attrs.pop("source", "manual"))
+    occluded = "1" if attrs.pop("occluded", False) in (True, "1", "true") else "0"
+    z_order = str(int(attrs.pop("z_order", 0) or 0))
     attrs.pop("group_id", None)
-    extra = dict(attrs)
+    extra = {str(k): v if isinstance(v, str) else str(v) for k, v in attrs.items()}
     if label != IGNORE_LABEL:
         if inst.iscrowd:
             extra["iscrowd"] = "true"
@@ -287,6 +319,8 @@ def _shape_elements(
             extra["ignore"] = "true"
     if inst.id is not None:
         extra["labglass_instance_id"] = str(inst.id)
+    # attribute order as CVAT writes it: label, source, occluded, geometry, z_order, group_id
+    common = {"label": label, "source": source, "occluded": occluded}
     els: list[ET.Element] = []
     if inst.polygons:
         for poly in inst.polygons:
@@ -297,7 +331,7 @@ def _shape_elements(
         bitmap = masks.rle_to_mask(inst.rle)  # type: ignore[arg-type]
         bounds = masks.mask_pixel_bounds(bitmap)
         if bounds is None:
-            return [], False
+            return [], extra
         x0, y0, x1, y1 = bounds  # inclusive: CVAT's box is right - left + 1 wide
         el = ET.Element("mask", dict(common))
         el.set("rle", ", ".join(str(r) for r in cvat_rle_encode(bitmap[y0 : y1 + 1, x0 : x1 + 1])))
@@ -306,60 +340,121 @@ def _shape_elements(
         el.set("width", str(x1 - x0 + 1))
         el.set("height", str(y1 - y0 + 1))
         els.append(el)
-    grouped = len(els) > 1
     for el in els:
-        if grouped:
+        el.set("z_order", z_order)
+        if len(els) > 1:
             el.set("group_id", str(group))
         for k, v in extra.items():
-            a = ET.SubElement(el, "attribute", {"name": str(k)})
-            a.text = v if isinstance(v, str) else str(v)
-    return els, grouped
+            ET.SubElement(el, "attribute", {"name": k}).text = v
+    return els, extra
+
+
+def _text(parent: ET.Element, tag: str, text: str = "") -> ET.Element:
+    el = ET.SubElement(parent, tag)
+    el.text = text
+    return el
+
+
+def _labels_element(names: list[str], attributes: dict[str, list[str]]) -> ET.Element:
+    labels = ET.Element("labels")
+    for n in names:
+        lab = ET.SubElement(labels, "label")
+        _text(lab, "name", n)
+        _text(lab, "type", "any")
+        specs = _text(lab, "attributes")
+        for a in attributes.get(n, []):
+            spec = ET.SubElement(specs, "attribute")
+            checkbox = a in _CHECKBOX_ATTRIBUTES
+            _text(spec, "name", a)
+            _text(spec, "mutable", "False")
+            _text(spec, "input_type", "checkbox" if checkbox else "text")
+            _text(spec, "default_value", "false" if checkbox else "")
+            _text(spec, "values", "false" if checkbox else "")
+    return labels
+
+
+def _task_element(task_id: int, name: str, size: int, subset: str) -> ET.Element:
+    task = ET.Element("task")
+    for tag, text in (
+        ("id", str(task_id)),
+        ("name", name),
+        ("size", str(size)),
+        ("mode", "annotation"),
+        ("overlap", "0"),
+        ("bugtracker", ""),
+        ("subset", subset),
+        ("start_frame", "0"),
+        ("stop_frame", str(max(size - 1, 0))),
+        ("frame_filter", ""),
+    ):
+        _text(task, tag, text)
+    segment = ET.SubElement(_text(task, "segments"), "segment")
+    for tag, text in (("id", str(task_id)), ("start", "0"), ("stop", str(max(size - 1, 0)))):
+        _text(segment, tag, text)
+    _text(segment, "url")
+    return task
 
 
 def write_cvat(ds: Dataset, dst: Path) -> WriteReport:
-    """Write CVAT for images 1.1 XML to ``dst`` (a ``.xml`` path, or ``dst/annotations.xml``)."""
+    """Write CVAT for images 1.1 XML to ``dst`` (a ``.xml`` path, or ``dst/annotations.xml``),
+    as a task export or, for images on several subsets, a project export (module docstring)."""
     dst = Path(dst)
     path = dst if dst.suffix.lower() == ".xml" else dst / "annotations.xml"
     rep = WriteReport()
-    root = ET.Element("annotations")
-    ET.SubElement(root, "version").text = "1.1"
-    meta = ET.SubElement(root, "meta")
-    task = ET.SubElement(meta, "task")
-    ET.SubElement(task, "size").text = str(len(ds.images))
-    ET.SubElement(task, "mode").text = "annotation"
-    labels_el = ET.SubElement(task, "labels")
     names = {c.id: c.name for c in ds.taxonomy}
-    has_ignore = any(
-        inst.attributes.get("ignore_scope") == "all" for _, inst in ds.iter_instances()
-    )
-    for n in [*ds.taxonomy.names, *([IGNORE_LABEL] if has_ignore else [])]:
-        lab = ET.SubElement(labels_el, "label")
-        ET.SubElement(lab, "name").text = n
-        ET.SubElement(lab, "type").text = "any"
-    for img in ds.images:
-        im = ET.SubElement(
-            root,
-            "image",
-            {
-                "id": str(img.id),
-                "name": img.file_name,
-                "width": str(img.width),
-                "height": str(img.height),
-            },
-        )
-        if img.attributes.get("subset"):
-            im.set("subset", str(img.attributes["subset"]))
+    subset_of = [str(img.attributes.get("subset") or DEFAULT_SUBSET) for img in ds.images]
+    subsets = list(dict.fromkeys(subset_of))  # first-seen order
+    as_project = len(subsets) > 1
+    task_of = {s: k + 1 for k, s in enumerate(subsets)}
+    label_attrs: dict[str, dict[str, None]] = {}
+    image_els: list[ET.Element] = []
+    has_ignore = False
+    for img, subset in zip(ds.images, subset_of):
+        im = ET.Element("image", {"id": str(img.id), "name": img.file_name})
+        if as_project:
+            im.set("subset", subset)
+            im.set("task_id", str(task_of[subset]))
+        im.set("width", str(img.width))
+        im.set("height", str(img.height))
         ordinary, regions = collapse_ignore_regions(img)
+        has_ignore = has_ignore or bool(regions)
         group = 1
         for inst, label in [(i, names[i.category_id]) for i in ordinary] + [
             (r, IGNORE_LABEL) for r in regions
         ]:
-            els, grouped = _shape_elements(inst, label, group, img.height, img.width)
+            els, extra = _shape_elements(inst, label, group, img.height, img.width)
             if not els:
                 rep.lossy["empty_masks_skipped"] += 1
+                continue
+            label_attrs.setdefault(label, {}).update(dict.fromkeys(extra))
             im.extend(els)
-            group += int(grouped)
+            group += int(len(els) > 1)
+        image_els.append(im)
+
+    root = ET.Element("annotations")
+    _text(root, "version", "1.1")
+    meta = ET.SubElement(root, "meta")
+    label_names = [*ds.taxonomy.names, *([IGNORE_LABEL] if has_ignore else [])]
+    labels = _labels_element(label_names, {k: list(v) for k, v in label_attrs.items()})
+    name = str(ds.info.get("name") or "labglass")
+    if as_project:
+        project = ET.SubElement(meta, "project")
+        _text(project, "id", "1")
+        _text(project, "name", name)
+        _text(project, "bugtracker")
+        project.append(labels)
+        tasks = ET.SubElement(project, "tasks")
+        for s in subsets:
+            tasks.append(_task_element(task_of[s], s, subset_of.count(s), s))
+        _text(project, "subsets", "\n".join(subsets))
+    else:
+        task = _task_element(1, name, len(ds.images), subsets[0] if subsets else DEFAULT_SUBSET)
+        task.append(labels)
+        meta.append(task)
+    root.extend(image_els)
     ET.indent(root, space="  ")
-    text = '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    # CVAT writes every element open and closed (<bugtracker></bugtracker>), never self-closed
+    body = ET.tostring(root, encoding="unicode", short_empty_elements=False)
+    text = '<?xml version="1.0" encoding="utf-8"?>\n' + body + "\n"
     rep.paths.append(write_text(path, text))
     return rep

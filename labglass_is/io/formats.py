@@ -18,8 +18,8 @@ from typing import Any, Literal
 
 from ..dataset import Dataset
 from ..errors import LabglassError
-from . import coco, cvat, labelme, mask_png, via, yolo_seg
-from ._common import Notes, WriteReport
+from . import coco, cvat, labelme, labpics, mask_png, via, yolo_seg
+from ._common import Notes, WriteReport, without_box_only
 from .options import (
     CocoReadOptions,
     CocoWriteOptions,
@@ -27,6 +27,7 @@ from .options import (
     CvatWriteOptions,
     LabelmeReadOptions,
     LabelmeWriteOptions,
+    LabpicsReadOptions,
     MaskPngReadOptions,
     ReadOptions,
     ViaReadOptions,
@@ -55,6 +56,9 @@ class FormatSpec:
     writer: Writer | None
     write_options: type[WriteOptions] | None
     aliases: tuple[str, ...] = ()
+    #: whether the writer holds box-only instances; for the others write_dataset leaves them
+    #: out, counted as lossy ``box_only_dropped``
+    holds_box_only: bool = False
 
     def checked_read_options(self, options: ReadOptions | None) -> ReadOptions:
         """``options``, or this format's defaults for None; another format's options raise."""
@@ -121,6 +125,7 @@ FORMATS: dict[str, FormatSpec] = {
             CocoReadOptions,
             _write_coco,
             CocoWriteOptions,
+            holds_box_only=True,
         ),
         FormatSpec(
             "labelme",
@@ -164,6 +169,15 @@ FORMATS: dict[str, FormatSpec] = {
             None,
             aliases=("masks", "mask-png", "voc"),
         ),
+        FormatSpec(
+            "labpics",
+            "LabPics V2 (a folder per image: Image.jpg, Data.json, vessel masks; read only)",
+            labpics.load_labpics,
+            LabpicsReadOptions,
+            None,
+            None,
+            aliases=("labpics_v2", "labpics-v2"),
+        ),
     )
 }
 
@@ -205,13 +219,21 @@ def write_dataset(
     """Write ``ds`` to ``dst`` in format ``fmt`` (a name or alias); see :func:`read_dataset`."""
     spec = get_format(fmt, need="write")
     opts = spec.checked_write_options(options)
-    return spec.writer(ds, Path(dst), **_as_kwargs(opts))  # type: ignore[misc]
+    dropped = 0
+    if not spec.holds_box_only:
+        ds, dropped = without_box_only(ds)
+    rep = spec.writer(ds, Path(dst), **_as_kwargs(opts))  # type: ignore[misc]
+    if dropped:
+        rep.lossy["box_only_dropped"] += dropped
+    return rep
 
 
 def detect_format(src: str | Path) -> str:
     """Guess the format of ``src`` from its layout and first bytes; raises if unsure."""
     src = Path(src)
     if src.is_dir():
+        if _holds_labpics(src):
+            return "labpics"
         if (src / "data.yaml").is_file():
             return "yolo_seg"
         if (src / "annotations.xml").is_file():
@@ -231,11 +253,19 @@ def detect_format(src: str | Path) -> str:
             return "yolo_seg"
         if suffix == ".png":
             return "mask_png"
+        if src.name == labpics.DATA_NAME:
+            return "labpics"
         if suffix == ".json":
             return _json_kind(src)
     elif not src.exists():
         raise LabglassError("source not found", path=src)
     raise LabglassError("cannot tell the format; " + NAME_IT, path=src)
+
+
+def _holds_labpics(src: Path) -> bool:
+    # a sample folder, a split folder, a set (Train/, Test/) or the root of both sets
+    patterns = [("*/" * depth) + labpics.DATA_NAME for depth in range(4)]
+    return any(next(src.glob(p), None) is not None for p in patterns)
 
 
 def _json_kind(path: Path) -> str:

@@ -7,9 +7,15 @@ labelme's own ``labelme2coco``; ``__ignore__`` is a class-agnostic ignore region
 ``linestrip`` and ``points`` shapes have no area and are skipped (counted). ``imageData`` is
 carried along (so a conversion can write the image out) but never required.
 
-Writing: one JSON per image at ``out_dir/<file_name with .json>``, ``imagePath`` relative to
-the JSON, multi-part instances as one ``group_id``, RLE instances as labelme ``mask`` shapes
-(lossless; labelme >= 5.3) or, with ``rle_as="polygon"``, traced outlines (holes counted).
+Writing: one JSON per image at ``out_dir/<file_name with .json>``, multi-part instances as one
+``group_id``, RLE instances as labelme ``mask`` shapes (lossless; labelme >= 5.3) or, with
+``rle_as="polygon"``, traced outlines (holes counted). labelme opens the image from
+``imageData``, else from ``imagePath`` relative to the JSON, so ``imagePath`` is the real image
+relative to the JSON wherever that is; an image known only by its bytes stays embedded; an
+image found nowhere is counted as ``images_unresolved`` (the file cannot be opened). Embedded
+images are stored with their EXIF orientation applied, as labelme does, because labelme checks
+``imageHeight``/``imageWidth`` against the decoded bytes. Box-only instances are left out
+(counted): a labelme rectangle is read back as a polygon, i.e. a mask.
 The image id, instance ids and provenance travel in extra keys that labelme keeps when it
 re-saves a file, so COCO -> LabelMe -> COCO keeps them.
 """
@@ -44,6 +50,7 @@ from ._common import (
     WriteReport,
     common_root,
     decode_image_bytes,
+    displayed_image_bytes,
     image_source,
     list_files,
     number,
@@ -54,6 +61,7 @@ from ._common import (
     read_json,
     rel_posix,
     source_category,
+    without_box_only,
 )
 
 LABELME_VERSION = "5.4.1"
@@ -373,17 +381,22 @@ def write_labelme(
     """Write one LabelMe JSON per image into ``out_dir``; returns the paths and what was lossy.
 
     The JSON of image ``file_name`` is ``out_dir/<file_name>.json`` (sub-folders kept).
-    ``imagePath`` points at ``image_root/file_name`` relative to the JSON; without
-    ``image_root`` the image is expected beside the JSON (``imagePath`` is its bare name).
-    ``embed_images`` stores the image bytes in ``imageData`` (the source's own embedded bytes,
-    else the file). ``rle_as`` writes RLE instances as ``mask`` shapes or traced ``polygon``
-    outlines. Each file is written atomically.
+    ``imagePath`` is ``image_root/file_name``, else the file the reader found, relative to the
+    JSON. ``embed_images`` stores the image bytes in ``imageData`` (the source's own embedded
+    bytes, else the file); without it, an image that exists only as the source's embedded bytes
+    is embedded all the same, and one that exists nowhere keeps its bare name as ``imagePath``
+    and is counted (``images.missing``, lossy ``images_unresolved``). ``rle_as`` writes RLE
+    instances as ``mask`` shapes or traced ``polygon`` outlines. Each file is written
+    atomically.
     """
     if rle_as not in ("mask", "polygon"):
         raise LabglassError(f"rle_as must be 'mask' or 'polygon', got {rle_as!r}")
     out_dir = Path(out_dir)
     names = {c.id: c.name for c in ds.taxonomy}
     rep = WriteReport()
+    ds, n_box_only = without_box_only(ds)
+    if n_box_only:
+        rep.lossy["box_only_dropped"] += n_box_only
     targets: dict[Path, int] = {}
     for img in ds.images:
         jp = _json_path(out_dir, img.file_name)
@@ -405,10 +418,19 @@ def write_labelme(
         ds.images, desc="write labelme", unit="file", disable=not sys.stderr.isatty(), leave=False
     ):
         jp = _json_path(out_dir, img.file_name)
-        if image_root is not None:
-            image_path = rel_posix(Path(image_root) / img.file_name, jp.parent)
+        found = image_source(img, image_root)
+        embed = embed_images
+        if found is not None and found.is_file():
+            image_path = rel_posix(found, jp.parent)
+            rep.images["referenced"] += 1
         else:
             image_path = Path(img.file_name).name
+            if img.image_bytes is not None:
+                embed = True  # the source's own bytes are the only copy of the image
+                rep.images["embedded_from_source"] += 1
+            elif not embed_images:
+                rep.images["missing"] += 1
+                rep.lossy["images_unresolved"] += 1
         ordinary, regions = collapse_ignore_regions(img)
         shapes: list[dict] = []
         group = 1
@@ -427,10 +449,20 @@ def write_labelme(
             shapes.extend(s)
             group += int(used)
         data = None
-        if embed_images:
+        if embed:
             raw = img.image_bytes
             if raw is None:
-                raw = image_source(img, image_root).read_bytes()  # type: ignore[union-attr]
+                raw = found.read_bytes()  # type: ignore[union-attr]
+            try:
+                raw, turned = displayed_image_bytes(raw)
+            except (OSError, ValueError, SyntaxError):
+                raise LabglassError(
+                    "image cannot be decoded for embedding",
+                    path=found,
+                    record=f"image {img.id} ({img.file_name})",
+                ) from None
+            if turned:
+                rep.images["embedded_exif_applied"] += 1
             data = base64.b64encode(raw).decode("ascii")
         doc: dict[str, Any] = {
             "version": LABELME_VERSION,

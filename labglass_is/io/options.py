@@ -87,10 +87,18 @@ class CvatWriteOptions(WriteOptions):
 @dataclass(frozen=True)
 class ViaReadOptions(ReadOptions):
     """``images_dir``: where the images are (VIA stores no image size; default beside the JSON).
-    ``label_attribute``: the region attribute holding the label (default: guessed)."""
+    ``label_attribute``: the region attribute holding the label (default: guessed).
+    ``default_label``: the label of regions that have none (e.g. one-class sets with empty
+    ``region_attributes``; None: such a region is an error)."""
 
     images_dir: Path | None = None
     label_attribute: str | None = None
+    default_label: str | None = None
+
+
+@dataclass(frozen=True)
+class LabpicsReadOptions(ReadOptions):
+    """LabPics V2 has nothing to set (images and masks sit in each sample folder)."""
 
 
 @dataclass(frozen=True)
@@ -103,11 +111,13 @@ class YoloSegReadOptions(ReadOptions):
 
 @dataclass(frozen=True)
 class YoloSegWriteOptions(WriteOptions):
-    """``image_root``: where to copy the images from (None: labels only, unless the reader
-    located them). ``link`` symlinks instead of copying."""
+    """``image_root``: where to copy the images from (None: where the reader located them; an
+    image with no file is an error). ``link`` symlinks instead of copying. ``labels_only``
+    writes the labels without any image (counted)."""
 
     image_root: Path | None = None
     link: bool = False
+    labels_only: bool = False
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,10 @@ a list) and VIA 2.x project files (``_via_img_metadata`` inside). Region shapes 
 are skipped (counted). VIA has no groups, so every region is one instance.
 
 The label is a region attribute: ``label_attribute`` if given, else the only attribute, else
-the first of ``label``, ``class``, ``name``, ``category``, ``type`` present. VIA stores no image
+the first of ``label``, ``class``, ``name``, ``category``, ``type`` present. Regions that carry
+no label (the Matterport balloon layout, copied by many one-class sets, has empty
+``region_attributes``) take ``default_label``; without it they are an error naming the region
+(no guessing of a class). VIA stores no image
 size, so it comes from the image files (``images_dir``, default beside the JSON) or from file
 attributes ``width``/``height``; a missing size is an error naming the file.
 """
@@ -28,7 +31,10 @@ from ._common import Notes, image_size, number, read_json, source_category
 LABEL_KEYS = ("label", "class", "name", "category", "type")
 
 
-def _label(region_attrs: Any, label_attribute: str | None, path: Path, rec: str) -> str:
+def _label(
+    region_attrs: Any, label_attribute: str | None, default_label: str | None, path: Path, rec: str
+) -> tuple[str, bool]:
+    """The region's label, and whether it is ``default_label`` for want of one."""
     if not isinstance(region_attrs, dict):
         raise LabglassError("region_attributes must be an object", path=path, record=rec)
     if label_attribute is not None:
@@ -40,13 +46,16 @@ def _label(region_attrs: Any, label_attribute: str | None, path: Path, rec: str)
     if isinstance(v, dict):  # checkbox / dropdown attributes: {"beaker": true}
         chosen = [k for k, on in v.items() if on]
         v = chosen[0] if len(chosen) == 1 else None
-    if not isinstance(v, str) or not v.strip():
-        raise LabglassError(
-            "no label in region_attributes (name the attribute with label_attribute)",
-            path=path,
-            record=rec,
-        )
-    return v.strip()
+    if isinstance(v, str) and v.strip():
+        return v.strip(), False
+    if default_label is not None:
+        return default_label, True
+    raise LabglassError(
+        "no label in region_attributes (name the attribute with --label-attribute, or give "
+        "every unlabelled region one with --default-label)",
+        path=path,
+        record=rec,
+    )
 
 
 def _shape(sa: Any, path: Path, rec: str) -> np.ndarray | None:
@@ -95,10 +104,17 @@ def _shape(sa: Any, path: Path, rec: str) -> np.ndarray | None:
 
 
 def load_via(
-    src: Path, *, images_dir: Path | None = None, label_attribute: str | None = None
+    src: Path,
+    *,
+    images_dir: Path | None = None,
+    label_attribute: str | None = None,
+    default_label: str | None = None,
 ) -> tuple[Dataset, Notes]:
     """Read a VIA 1.x/2.x JSON onto its own labels (see the module docstring)."""
     path = Path(src)
+    if default_label is not None and not default_label.strip():
+        raise LabglassError("the default label must not be empty")
+    default_label = None if default_label is None else default_label.strip()
     doc = read_json(path)
     if isinstance(doc, dict) and isinstance(doc.get("_via_img_metadata"), dict):
         doc = doc["_via_img_metadata"]
@@ -142,7 +158,11 @@ def load_via(
             if poly is None:
                 notes["non_area_shapes_skipped"] += 1
                 continue
-            label = _label(reg.get("region_attributes", {}), label_attribute, path, rrec)
+            label, defaulted = _label(
+                reg.get("region_attributes", {}), label_attribute, default_label, path, rrec
+            )
+            if defaulted:
+                notes["regions_given_the_default_label"] += 1
             attrs = {
                 a: v
                 for a, v in reg.get("region_attributes", {}).items()

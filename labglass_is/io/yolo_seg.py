@@ -1,5 +1,11 @@
 """Ultralytics YOLO-seg (``images/<split>/``, ``labels/<split>/*.txt``, ``data.yaml``).
 
+Ultralytics finds an image's label by replacing the *last* ``/images/`` of the image path with
+``/labels/`` (:func:`label_path_for`), so every label is written exactly there: a flat
+``file_name`` ``x.jpg`` gets ``labels/train/x.txt``, while a nested one that has an ``images``
+folder of its own (``train/images/x.jpg``, as Roboflow lays out) gets
+``images/train/train/labels/x.txt``, beside the image, where Ultralytics looks.
+
 A label line is ``class x1 y1 x2 y2 ...`` with coordinates normalised by the image width and
 height; the class index is the category's position in the taxonomy (for LabGlass-IS: id - 1).
 
@@ -9,13 +15,15 @@ into one polygon through zero-width corridors between the nearest vertices of co
 parts (the rasterised area does not change; overlapping parts are first retraced as their
 union); RLE instances are traced exactly into polygons, holes included (bridged into the same
 even-odd polygon, which pycocotools and Ultralytics' ``cv2.fillPoly`` both rasterise back to
-the exact mask, tested); crowd and ignore regions are left out. Points outside the image are
-clipped to [0, 1] (counted).
+the exact mask, tested); crowd and ignore regions are left out (a class-agnostic ignore region
+counted once), and so are box-only instances. Points outside the image are clipped to [0, 1]
+(counted).
 
 Beside ``data.yaml`` the writer leaves ``labglass_index.json`` (image ids, original file
 names, sizes, provenance, categories), so YOLO-seg -> COCO restores ids and names, and labels
 can be read back even where the images were not copied. Without it, sizes come from the image
-files and ids are 1..N in file order.
+files as displayed (EXIF orientation applied, as Ultralytics places labels) and ids are 1..N in
+file order.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ from ._common import (
     image_size,
     image_source,
     read_json,
+    without_box_only,
 )
 
 INDEX_FILE = "labglass_index.json"
@@ -103,43 +112,64 @@ def _format_line(cls: int, poly: np.ndarray, w: int, h: int) -> tuple[str, int]:
     return f"{cls} " + ("%.8f " * len(flat) % tuple(flat.tolist()))[:-1], clipped
 
 
+def _relative_name(img: Image) -> Path:
+    rel = Path(img.file_name)
+    return Path(rel.name) if rel.is_absolute() or ".." in rel.parts else rel
+
+
 def write_yolo_seg(
     ds: Dataset,
     out_dir: Path,
     *,
     image_root: Path | None = None,
     link: bool = False,
+    labels_only: bool = False,
 ) -> WriteReport:
     """Write the dataset in the Ultralytics YOLO-seg layout; returns paths and lossy counts.
 
-    Images are copied from ``image_root/file_name`` (symlinked with ``link``; embedded LabelMe
-    image bytes are written out). With ``image_root=None`` only labels are written (counted as
-    ``images.not_written``). Images go to ``images/<split>/`` with ``split`` taken from the image
-    attribute ``split`` (default ``train``); ``val`` falls back to the train images when no
-    image is in ``val``, as Ultralytics needs a val set (noted in the report).
+    Images are copied from ``image_root/file_name``, else from where the reader found them
+    (symlinked with ``link``; embedded LabelMe image bytes are written out). An image with no
+    file to copy is an error naming it, unless ``labels_only`` (then only labels are written,
+    counted as ``images.not_written``): Ultralytics cannot train on labels alone. Images go to
+    ``images/<split>/`` with ``split`` taken from the image attribute ``split`` (default
+    ``train``); ``val`` falls back to the train images when no image is in ``val``, as
+    Ultralytics needs a val set (noted in the report).
     """
     out_dir = Path(out_dir)
     rep = WriteReport()
+    ds, n_box_only = without_box_only(ds)
+    if n_box_only:
+        rep.lossy["box_only_dropped"] += n_box_only
     cls_index = {c.id: k for k, c in enumerate(ds.taxonomy)}
-    # Preflight: every name unique per split and every image readable, before writing anything.
-    targets: dict[tuple[str, str], int] = {}
+    # Preflight: every label path unique and every image readable, before writing anything.
+    targets: dict[Path, int] = {}
+    no_file: list[str] = []
     for img in ds.images:
-        rel = Path(img.file_name)
-        if rel.is_absolute() or ".." in rel.parts:
-            rel = Path(rel.name)
-        key = (_split_of(img), rel.with_suffix("").as_posix())
-        if key in targets:
+        rel = _relative_name(img)
+        lbl = label_path_for(Path("images") / _split_of(img) / rel)
+        if lbl in targets:
             raise LabglassError(
-                f"images {targets[key]} and {img.id} have the same name stem in split {key[0]}",
+                f"images {targets[lbl]} and {img.id} would share the label file {lbl.as_posix()}",
                 record=f"image {img.id} ({img.file_name})",
             )
-        targets[key] = img.id
+        targets[lbl] = img.id
+        if labels_only or img.image_bytes is not None:
+            continue
         src = image_source(img, image_root)
-        if src is not None and img.image_bytes is None:
-            if not src.is_file():
-                raise LabglassError(
-                    "image file not found (check --images)", path=src, record=f"image {img.id}"
-                )
+        if src is None:
+            no_file.append(img.file_name)
+        elif not src.is_file():
+            raise LabglassError(
+                "image file not found (check --images)", path=src, record=f"image {img.id}"
+            )
+    if no_file:
+        shown = ", ".join(no_file[:5]) + (
+            f", ... ({len(no_file)} in all)" if len(no_file) > 5 else ""
+        )
+        raise LabglassError(
+            f"no image file to copy for {len(no_file)} image(s): {shown}; give the image "
+            "folder (--images), or --labels-only to write the labels without images"
+        )
     index_images: list[dict[str, Any]] = []
     splits_used: Counter = Counter()
     for img in tqdm(
@@ -147,19 +177,15 @@ def write_yolo_seg(
     ):
         split = _split_of(img)
         splits_used[split] += 1
-        rel = Path(img.file_name)
-        if rel.is_absolute() or ".." in rel.parts:
-            rel = Path(rel.name)
+        rel = _relative_name(img)
         img_dst = out_dir / "images" / split / rel
-        lbl_dst = out_dir / "labels" / split / rel.with_suffix(".txt")
+        lbl_dst = out_dir / label_path_for(Path("images") / split / rel)
         ordinary, regions = collapse_ignore_regions(img)
         rep.lossy["ignore_regions_dropped"] += len(regions)
         lines: list[str] = []
         for inst in ordinary:
             if inst.iscrowd or inst.ignore:
-                rep.lossy[
-                    "crowd_regions_dropped" if inst.iscrowd else "ignore_regions_dropped"
-                ] += 1
+                rep.lossy["ignore_regions_dropped" if inst.ignore else "crowd_regions_dropped"] += 1
                 continue
             parts = [p for p in inst.polygons if len(p) >= 3]
             if inst.rle is not None:
@@ -184,11 +210,11 @@ def write_yolo_seg(
             lines.append(line)
         rep.paths.append(write_text(lbl_dst, "".join(ln + "\n" for ln in lines)))
         data = img.image_bytes
-        if data is not None:
+        if labels_only:
+            rep.images["not_written"] += 1
+        elif data is not None:
             write_bytes(img_dst, data)
             rep.images["written_from_embedded"] += 1
-        elif image_source(img, image_root) is None:
-            rep.images["not_written"] += 1
         else:
             src = Path(os.path.abspath(image_source(img, image_root)))  # type: ignore[arg-type]
             img_dst.parent.mkdir(parents=True, exist_ok=True)
@@ -227,6 +253,11 @@ def write_yolo_seg(
         rep.notes.append("no image in split 'val': data.yaml val points at the train images")
     if "train" not in doc:
         doc["train"] = doc["val"]
+    if labels_only:
+        rep.notes.append(
+            f"labels only: {rep.images['not_written']} image(s) not written; put each image at "
+            "images/<split>/<file_name> before training"
+        )
     doc["nc"] = len(names)
     doc["names"] = names
     header = (

@@ -4,8 +4,11 @@ pycocotools is given the GT as :mod:`labglass_is.io.coco` read it, with the regi
 rasterised for the matching (so COCOeval decodes nothing twice), and changed only where
 pycocotools cannot express the benchmark's rules (docs/metrics.md, "mAP"): ``ignore`` regions
 (pycocotools overwrites the ``ignore`` flag with ``iscrowd``) become crowd regions copied into
-every category, because an ignore region has no class (the same rule as :mod:`.matching`); and
-fields COCOeval requires but COCO allows to be absent are filled in. A COCO file with
+every category, because an ignore region has no class (the same rule as :mod:`.matching`; a
+class-agnostic region is one instance of the dataset and one crowd region per category here);
+box-only instances (``"segmentation": []``, on which COCOeval's segm mode fails) are GT for
+bbox mAP and left out of segm and Boundary AP; and fields COCOeval requires but COCO allows to
+be absent are filled in. A COCO file with
 ``iscrowd``, ``area``, ``bbox`` and ids, and without ``ignore`` flags, is scored exactly as the
 official tools score it.
 """
@@ -109,7 +112,8 @@ def cocoeval_gt(gt: GroundTruth | Dataset | Mapping[str, Any] | str | Path) -> C
     cat_ids = [c.id for c in ds.taxonomy]
     anns: list[dict[str, Any]] = []
     for img, gimg in zip(ds.images, truth.images):
-        for inst, region in zip(img.instances, gimg.regions):
+        regions = iter(gimg.regions)
+        for inst in img.instances:
             if inst.id is None:
                 ann_id, next_id = next_id, next_id + 1
             else:
@@ -119,11 +123,17 @@ def cocoeval_gt(gt: GroundTruth | Dataset | Mapping[str, Any] | str | Path) -> C
                 "id": ann_id,
                 "image_id": img.id,
                 "category_id": inst.category_id,
-                "segmentation": region.rle,
-                "area": float(mask_utils.area(region.rle)) if area is None else area,
                 "bbox": inst.bbox(img.height, img.width),
                 "iscrowd": int(inst.iscrowd),
             }
+            if inst.box_only:
+                # the bbox evaluator reads only the bbox; _mask_gt leaves these out
+                ann.update(segmentation=[], area=inst.area(img.height, img.width))
+                ann[BOX_ONLY_KEY] = 1
+            else:
+                rle = next(regions).rle
+                ann["segmentation"] = rle
+                ann["area"] = float(mask_utils.area(rle)) if area is None else area
             if not inst.ignore:
                 anns.append(ann)
                 continue
@@ -141,6 +151,31 @@ def cocoeval_gt(gt: GroundTruth | Dataset | Mapping[str, Any] | str | Path) -> C
             "categories": [{"id": c.id, "name": c.name} for c in ds.taxonomy],
         }
     )
+
+
+#: Marks a box-only annotation in the pycocotools GT made by :func:`cocoeval_gt`.
+BOX_ONLY_KEY = "labglass_box_only"
+
+
+def _is_box_only(ann: dict[str, Any]) -> bool:
+    seg = ann.get("segmentation")
+    return bool(ann.get(BOX_ONLY_KEY)) or (isinstance(seg, list) and not seg)
+
+
+def _mask_gt(gt: COCO) -> COCO:
+    """The GT without its box-only annotations, for the mask iou types (made once, kept)."""
+    cached = getattr(gt, "_labglass_mask_gt", None)
+    if cached is not None:
+        return cached
+    anns = gt.dataset.get("annotations", [])
+    if not any(_is_box_only(a) for a in anns):
+        masked = gt
+    else:
+        masked = _coco_from_doc(
+            dict(gt.dataset, annotations=[a for a in anns if not _is_box_only(a)])
+        )
+    gt._labglass_mask_gt = masked  # type: ignore[attr-defined]
+    return masked
 
 
 class _SparseEvaluate:
@@ -202,6 +237,8 @@ def coco_map(
 
     if not isinstance(gt, COCO):
         gt = cocoeval_gt(gt)
+    if iou_type != "bbox":
+        gt = _mask_gt(gt)
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         if results:

@@ -189,6 +189,7 @@ def environment_record(
                 ("pycocotools", "pycocotools"),
                 ("onnxruntime", "onnxruntime"),
                 ("ultralytics", "ultralytics"),
+                ("ultralytics", "ultralytics-opencv-headless"),
             )
             if _version(dist) is not None
         },

@@ -144,7 +144,8 @@ class SegDataset(torch.utils.data.Dataset):
         img = read_image(self.image_dir, rec)
         masks, classes = [], []
         for inst in rec.instances:
-            if inst.iscrowd or inst.ignore:
+            # crowd/ignore regions are not objects to learn; a box-only instance has no mask
+            if inst.iscrowd or inst.ignore or inst.box_only:
                 continue
             if inst.category_id not in self.class_index:
                 raise LabglassError(

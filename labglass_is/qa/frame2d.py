@@ -13,7 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..dataset import Image, Instance
+from ..dataset import IGNORE_ALL_ID, Image, Instance
+from ..label_map import IGNORE_LABEL
 from ..predictions import InstancePredictions
 from ..taxonomy import Taxonomy
 from . import entities as E
@@ -137,7 +138,13 @@ class GroundTruth:
         h, w = image.height, image.width
         if not image.instances:
             return cls(np.zeros((0, h, w), dtype=bool), np.zeros(0, dtype=bool))
-        masks = np.stack([inst.mask(h, w).astype(bool) for inst in image.instances])
+        # a box-only instance has no mask: drawn by its box alone
+        masks = np.stack(
+            [
+                np.zeros((h, w), bool) if inst.box_only else inst.mask(h, w).astype(bool)
+                for inst in image.instances
+            ]
+        )
         scored = np.array([not (i.iscrowd or i.ignore) for i in image.instances], dtype=bool)
         return cls(masks, scored)
 
@@ -174,7 +181,8 @@ def log_ground_truth(
     idx = np.nonzero(gt.scored)[0]
     ignore_idx = np.nonzero(~gt.scored)[0]
     cats = [inst.category_id for inst in image.instances]
-    names = [taxonomy.by_id(c).name for c in cats]
+    # a class-agnostic ignore region (category IGNORE_ALL_ID) has no taxonomy name
+    names = [IGNORE_LABEL if c == IGNORE_ALL_ID else taxonomy.by_id(c).name for c in cats]
     areas = gt.masks.reshape(len(gt.masks), -1).sum(axis=1) if len(gt.masks) else np.zeros(0)
     # larger instances first, so a small vessel in front of a big one stays visible
     order = idx[np.argsort(-areas[idx], kind="stable")] if len(idx) else idx
