@@ -3,7 +3,7 @@
     python leaderboard/reproduce.py                  # everything, in one process
 
 Renders the synthetic benchmark into runs/measured/, trains baseline, simam, p2, p2-edge, full,
-full-lite and an Ultralytics YOLO11n-seg with one stated budget, scores each with
+full-lite, full-fast and an Ultralytics YOLO11n-seg with one stated budget, scores each with
 `labglass bench run` into leaderboard/results/, writes leaderboard/ablation.md and renders
 leaderboard/README.md + pareto.png. The stored rows were made on 2 cores as two processes:
 
@@ -11,6 +11,14 @@ leaderboard/README.md + pareto.png. The stored rows were made on 2 cores as two 
     python leaderboard/reproduce.py --configs full baseline simam --no-ultralytics &
     python leaderboard/reproduce.py --configs p2-edge full-lite p2 &
     wait; python leaderboard/reproduce.py --tabulate
+
+and the full-fast row later, alone, with the same budget:
+
+    OMP_NUM_THREADS=1 python leaderboard/reproduce.py --configs full-fast --no-ultralytics
+    python leaderboard/reproduce.py --tabulate
+
+A finished run whose training configuration matches is reused, not retrained, so a repeated
+command only scores again.
 """
 
 import argparse

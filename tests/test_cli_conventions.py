@@ -115,3 +115,10 @@ def test_package_exports_resolve_lazily():
         "[] True ['Dataset', 'boundary_f_score', 'convert', 'evaluate', 'read_dataset', "
         "'split_dataset', 'triangulate_rays', 'write_dataset']"
     )
+
+
+def test_ablation_default_configs_are_all_configs():
+    from labglass_is.bench.ablation import ALL_CONFIGS
+
+    ns = dict(LEAVES)["bench ablation"].parse_args(["--data", "d"])
+    assert tuple(ns.configs.split(",")) == ALL_CONFIGS

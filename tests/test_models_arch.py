@@ -14,7 +14,7 @@ from labglass_is.models.model import build_model
 
 torch.set_num_threads(1)
 
-ALL = ["baseline", "simam", "p2", "p2-edge", "full", "full-lite"]
+ALL = ["baseline", "simam", "p2", "p2-edge", "full", "full-lite", "full-fast"]
 
 
 def _meta(name: str, nc: int = 21, size: str = "s"):
@@ -93,6 +93,17 @@ def test_flops_and_the_lite_edge_budget():
     assert base.gflops < lite.gflops < full.gflops
     r480 = compute_report("full", 21, "s", (480, 640))
     assert r480.gflops == pytest.approx(full.gflops * 0.75, rel=0.02)
+
+
+def test_simam_is_the_same_with_and_without_autograd():
+    torch.manual_seed(1)
+    x = torch.randn(2, 4, 6, 5, requires_grad=True)
+    with_grad = SimAM()(x)
+    with torch.no_grad():
+        no_grad = SimAM()(x)
+    assert torch.equal(with_grad, no_grad)
+    with_grad.sum().backward()
+    assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
 def test_simam_matches_its_formula():

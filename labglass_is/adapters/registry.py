@@ -47,7 +47,7 @@ ADAPTERS: dict[str, AdapterSpec] = {
     for s in (
         AdapterSpec(
             "edge-yolo",
-            "edge-aware YOLOv5-Seg (baseline, simam, p2, p2-edge, full, full-lite)",
+            "edge-aware YOLOv5-Seg (baseline, simam, p2, p2-edge, full, full-lite, full-fast)",
             "labglass_is (torch)",
             ("torch",),
             "pip install labglass_is",

@@ -1,12 +1,12 @@
 """``labglass bench ablation``: the paper's Table II on the synthetic benchmark.
 
-Every configuration (baseline, simam, p2, p2-edge, full, full-lite) is trained with the *same*
-stated budget (epochs, image size, batch, seeds, and a wall-clock cap per run) and scored with
-``bench run`` on the same held-out scenes; each run's last checkpoint is used (no selection on
-the test split). The table has BF, mAP50, mAP50:95, mIoU (strict and the authors' optimistic
-reference), end-to-end and model-only latency, parameters and FLOPs; with several seeds the
-scores are mean ± standard deviation. The numbers are synthetic-benchmark results: what they
-are, not what the paper reports.
+Every configuration (baseline, simam, p2, p2-edge, full, full-lite, full-fast) is trained with
+the *same* stated budget (epochs, image size, batch, seeds, and a wall-clock cap per run) and
+scored with ``bench run`` on the same held-out scenes; each run's last checkpoint is used (no
+selection on the test split). The table has BF, mAP50, mAP50:95, mIoU (strict and the authors'
+optimistic reference), end-to-end and model-only latency, parameters and FLOPs; with several
+seeds the scores are mean ± standard deviation. The numbers are synthetic-benchmark results:
+what they are, not what the paper reports.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from ..errors import LabglassError
 from ..metrics.headline import LABELS, Headline
 from .runner import BenchRun, run_benchmark
 
-ALL_CONFIGS = ("baseline", "simam", "p2", "p2-edge", "full", "full-lite")
+ALL_CONFIGS = ("baseline", "simam", "p2", "p2-edge", "full", "full-lite", "full-fast")
 #: The paper's Table II score columns (headline names), each with its ``*_std`` over seeds.
 ABLATION_SCORES = ("BF", "slender_BF", "mAP50", "mAP50_95", "mIoU", "mIoU_reference")
 

@@ -83,8 +83,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     a = bsub.add_parser(
         "ablation",
-        help="train and score baseline, simam, p2, p2-edge, full, full-lite on the synthetic "
-        "benchmark with one fixed budget; write a Table II-like table",
+        help="train and score baseline, simam, p2, p2-edge, full, full-lite, full-fast on the "
+        "synthetic benchmark with one fixed budget; write a Table II-like table",
     )
     a.add_argument(
         "--data",
@@ -93,11 +93,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="folder with train.json, test.json and images/ (rendered when absent)",
     )
     a.add_argument("--out", type=Path, default=Path("leaderboard"), help="leaderboard folder")
-    a.add_argument("--configs", default="baseline,simam,p2,p2-edge,full,full-lite")
+    # spelled out (not imported from bench.ablation) so that `labglass --help` stays light;
+    # a test keeps it equal to ALL_CONFIGS
+    a.add_argument(
+        "--configs",
+        default="baseline,simam,p2,p2-edge,full,full-lite,full-fast",
+        help="comma-separated configurations (default: all seven)",
+    )
     a.add_argument("--size", default="n", help="model size n/s/m (default n, CPU-friendly)")
-    a.add_argument("--epochs", type=int, default=3)
-    a.add_argument("--imgsz", type=int, default=320)
-    a.add_argument("--batch", type=int, default=4)
+    a.add_argument("--epochs", type=int, default=3, help="epochs per run (default 3)")
+    a.add_argument("--imgsz", type=int, default=320, help="training and test size (default 320)")
+    a.add_argument("--batch", type=int, default=4, help="batch size (default 4)")
     a.add_argument("--seeds", default="0", help="comma-separated training seeds")
     a.add_argument(
         "--time-budget-min",
@@ -105,19 +111,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="wall-clock cap per training run, minutes (same for every config)",
     )
-    a.add_argument("--threads", type=int, default=1)
-    a.add_argument("--repeats", type=int, default=50)
-    a.add_argument("--warmup", type=int, default=10)
-    a.add_argument("--runs-dir", type=Path, default=Path("runs/ablation"))
+    a.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
+    a.add_argument("--repeats", type=int, default=50, help="timed calls per row (default 50)")
+    a.add_argument("--warmup", type=int, default=10, help="untimed warm-up calls (default 10)")
+    a.add_argument(
+        "--runs-dir",
+        type=Path,
+        default=Path("runs/ablation"),
+        help="training runs (reused when finished; default runs/ablation)",
+    )
     a.add_argument(
         "--scenes",
         type=int,
         default=10,
         help="when DATA has no train.json: render this many synthetic scenes into it",
     )
-    a.add_argument("--frames-per-scene", type=int, default=6)
+    a.add_argument(
+        "--frames-per-scene", type=int, default=6, help="views per rendered scene (default 6)"
+    )
     a.add_argument("--test-scenes", type=int, default=2, help="scenes held out for scoring")
-    a.add_argument("--data-seed", type=int, default=0)
+    a.add_argument("--data-seed", type=int, default=0, help="seed of the rendered data")
     a.set_defaults(func=_ablation)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 

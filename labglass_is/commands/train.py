@@ -17,7 +17,9 @@ def register(sub) -> None:
         "annotations, validating with the benchmark's metrics; writes last.pt, best.pt, "
         "results.csv and summary.json into the run folder. --resume continues a run exactly.",
     )
-    p.add_argument("--model", default="full", help="baseline, simam, p2, p2-edge, full, full-lite")
+    p.add_argument(
+        "--model", default="full", help="baseline, simam, p2, p2-edge, full, full-lite, full-fast"
+    )
     p.add_argument("--size", default="s", choices=["n", "s", "m"], help="width/depth (default s)")
     p.add_argument("--data", help="training annotations (COCO JSON)")
     p.add_argument("--val", help="validation annotations (COCO JSON)")

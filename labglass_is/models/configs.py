@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from ..errors import LabglassError
 
-EdgeKind = Literal["reference", "lite"]
+EdgeKind = Literal["reference", "lite", "fast"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,13 @@ CONFIGS: dict[str, ModelConfig] = {
             p2_neck=True,
             edge="lite",
             description="'full' with this project's cheaper edge branch (ASPP at stride 8)",
+        ),
+        ModelConfig(
+            "full-fast",
+            simam=True,
+            edge="fast",
+            description="SimAM + this project's CPU-cheap edge branch (stride 4/8, 32 ch, pooled "
+            "context) gating P3-P5; no P2 neck level",
         ),
         ModelConfig(
             "edge-v3",

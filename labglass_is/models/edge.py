@@ -9,6 +9,10 @@ sigmoid, and 32-channel attention features for p2..p5.
 half of the whole full model, runs at stride 8 and is upsampled; the stride-4 reduced feature is
 concatenated back in before the refinement so that the edge map keeps stride-4 detail. Its
 attention features and output contract are identical, so it is a drop-in replacement.
+
+``EdgeBranchFast`` (config ``full-fast``) is sized for CPU latency: stride-4/8 inputs only at 32
+channels, pooled context instead of dilated convs, only 1x1 and element-wise work at stride 4, and
+attention features for p3..p5 pooled from the edge-supervised feature.
 """
 
 from __future__ import annotations
@@ -67,6 +71,18 @@ def _resize(x: torch.Tensor, size: tuple[int, int] | torch.Size) -> torch.Tensor
     return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
 
+def _kaiming_init(module: nn.Module) -> None:
+    """The reference's edge-branch init: kaiming (fan_out, ReLU) convs, unit BN, zero biases."""
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d):
+            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.BatchNorm2d):
+            nn.init.ones_(m.weight)
+            nn.init.zeros_(m.bias)
+
+
 class EdgeOutput:
     """What the edge branch hands on: the edge logits (None at inference) and attention maps."""
 
@@ -89,14 +105,7 @@ class _EdgeBase(nn.Module):
         self.att = nn.ModuleList(conv_bn_relu(mid_ch, self.att_ch, 1) for _ in range(4))
 
     def _init_weights(self) -> None:
-        for m in self.modules():
-            if isinstance(m, nn.Conv2d):
-                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
-            elif isinstance(m, nn.BatchNorm2d):
-                nn.init.ones_(m.weight)
-                nn.init.zeros_(m.bias)
+        _kaiming_init(self)
 
     def _refined(self, r: list[torch.Tensor]) -> torch.Tensor:
         raise NotImplementedError
@@ -152,3 +161,55 @@ class EdgeBranchLite(_EdgeBase):
         fused = torch.cat([r2_down, r[1], _resize(r[2], size8), _resize(r[3], size8)], dim=1)
         ctx = _resize(self.aspp(self.dropout(fused)), r[0].shape[2:])
         return self.refine(torch.cat((ctx, r[0]), dim=1))
+
+
+class EdgeBranchFast(nn.Module):
+    """An edge branch sized for CPU latency (config ``full-fast``), with the same output contract.
+
+    Only the stride-4 and stride-8 inputs are used, each reduced to ``mid_ch`` (32) channels by a
+    1x1 conv. Context comes from pooling instead of dilated convs: a 3x3 conv on the stride-8
+    feature average-pooled to stride 32, upsampled back, plus a 1x1 conv on its global mean (the
+    ASPP's image pooling). Features are merged by addition, not concatenation. A separable conv
+    refines the stride-8 sum; upsampled to stride 4 and added to the reduced stride-4 feature, it
+    gives F_e = ReLU(BN(1x1(P2)) + up(F_8)), which feeds the 1x1 edge head. Stride 4 thus holds
+    only 1x1 and element-wise work. The attention features for p3..p5 are F_e average-pooled to
+    each stride and projected by a 1x1 conv-BN-ReLU, so every gate reads the edge-supervised
+    feature.
+    """
+
+    def __init__(self, in_chs: list[int], mid_ch: int = 32) -> None:
+        super().__init__()
+        if len(in_chs) != 4:
+            raise ValueError("the edge branch takes four inputs (strides 4, 8, 16, 32)")
+        self.att_ch = max(16, mid_ch // 2)
+        # The stride-4 reduction has no ReLU of its own: the one after the sum with the
+        # upsampled context saves a full pass over the largest map.
+        self.reduce4 = nn.Sequential(nn.Conv2d(in_chs[0], mid_ch, 1, bias=False), bn(mid_ch))
+        self.reduce8 = conv_bn_relu(in_chs[1], mid_ch, 1)
+        self.local_ctx = conv_bn_relu(mid_ch, mid_ch, 3)
+        # No BN on a 1x1 map: batch-1 training would have one value per channel to normalise.
+        self.global_ctx = nn.Conv2d(mid_ch, mid_ch, 1, bias=True)
+        self.refine8 = SepConv(mid_ch, mid_ch)
+        self.head = nn.Conv2d(mid_ch, 1, 1, bias=True)
+        self.att = nn.ModuleList(conv_bn_relu(mid_ch, self.att_ch, 1) for _ in range(3))
+        _kaiming_init(self)
+
+    def forward(self, feats: list[torch.Tensor], with_edge: bool = True) -> EdgeOutput:
+        """``feats``: the four stride-2 conv outputs (only the first two are read)."""
+        r8 = self.reduce8(feats[1])
+        # Input sizes are multiples of 32, so the stride-8 map divides by 4 exactly and fixed
+        # scale factors (no size read from a tensor) keep the ONNX graph free of shape ops.
+        local = self.local_ctx(F.avg_pool2d(r8, 4))
+        ctx = r8 + F.interpolate(local, scale_factor=4.0, mode="bilinear", align_corners=False)
+        ctx = ctx + self.global_ctx(r8.mean(dim=(2, 3), keepdim=True))
+        f8 = self.refine8(ctx)
+        up = F.interpolate(f8, scale_factor=2.0, mode="bilinear", align_corners=False)
+        fe = F.relu(self.reduce4(feats[0]) + up, inplace=True)
+        # Average, not max, pooling: on CPU, max_pool2d (which also computes indices) takes
+        # about twice as long on this map, and averaging does not alias.
+        m3 = F.avg_pool2d(fe, 2)
+        m4 = F.avg_pool2d(m3, 2)
+        m5 = F.avg_pool2d(m4, 2)
+        attention = {"p3": self.att[0](m3), "p4": self.att[1](m4), "p5": self.att[2](m5)}
+        logits = self.head(fe) if with_edge else None
+        return EdgeOutput(logits, attention)

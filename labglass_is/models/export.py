@@ -2,8 +2,10 @@
 
 The exported graph takes a (B, 3, H, W) float RGB tensor in [0, 1] and returns ``detections``
 (B, N, 5 + nc + 32: ``cx, cy, w, h``, objectness, class probabilities, mask coefficients, as
-:meth:`Segment.decode`) and ``protos`` (B, 32, H/4, W/4). NMS and mask assembly stay outside the
-graph (:mod:`.nms`, :class:`.predict.Predictor`), so the same post-processing serves both.
+:meth:`Segment.decode`) and ``protos`` (B, 32, H/4, W/4). Batch, height and width are dynamic
+axes by default (H and W multiples of 32, as for the torch model, and not 32x32); N follows from
+H and W. NMS and mask assembly stay outside the graph (:mod:`.nms`, :class:`.predict.Predictor`),
+so the same post-processing serves both.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import MissingDependencyError
+from ..errors import LabglassError, MissingDependencyError
 from .model import EdgeYOLO
 
 INSTALL = 'pip install "labglass_is[onnx]"'
@@ -48,8 +50,17 @@ def export_onnx(
     *,
     opset: int = 17,
     dynamic_batch: bool = True,
+    dynamic_hw: bool = True,
 ) -> Path:
-    """Write ``model`` as ONNX for inputs of (H, W) = ``imgsz``; returns the path."""
+    """Write ``model`` as ONNX, traced at (H, W) = ``imgsz``; returns the path.
+
+    With ``dynamic_hw`` the graph accepts any H, W that are multiples of 32 other than 32x32;
+    without it, only ``imgsz``.
+    """
+    if dynamic_hw and imgsz[0] * imgsz[1] <= 32 * 32:
+        # At 32x32 the stride-32 maps are 1x1 and SimAM's max(h*w - 1, 1) is traced as the
+        # constant 1, which would be wrong at every other size.
+        raise LabglassError("a dynamic-size export must be traced above 32x32", record="--imgsz")
     _require("onnx")
     from ..atomic import atomic_open
 
@@ -57,9 +68,18 @@ def export_onnx(
     wrapper = ExportWrapper(model).eval()
     dummy = torch.zeros(1, 3, *imgsz)
     path = Path(path)
-    dynamic = {"images": {0: "batch"}, "detections": {0: "batch"}, "protos": {0: "batch"}}
+    dynamic: dict[str, dict[int, str]] = {"images": {}, "detections": {}, "protos": {}}
+    if dynamic_batch:
+        for axes in dynamic.values():
+            axes[0] = "batch"
+    if dynamic_hw:
+        dynamic["images"].update({2: "height", 3: "width"})
+        dynamic["detections"][1] = "anchors"
+        dynamic["protos"].update({2: "proto_height", 3: "proto_width"})
     with atomic_open(path, "wb") as fh, torch.no_grad(), warnings.catch_warnings():
-        # Shape checks are traced as constants (the graph is for this H x W); that is intended.
+        # The tracer warns at each Python branch on a shape (which attention map matches a
+        # level, whether a map needs resizing). Those choices depend only on the strides, never
+        # on H x W, so the traced branch is right at every size; the parity tests check it.
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         torch.onnx.export(
             wrapper,
@@ -68,7 +88,7 @@ def export_onnx(
             input_names=["images"],
             output_names=["detections", "protos"],
             opset_version=opset,
-            dynamic_axes=dynamic if dynamic_batch else None,
+            dynamic_axes={k: v for k, v in dynamic.items() if v} or None,
             dynamo=False,
         )
     import onnx

@@ -78,8 +78,12 @@ class SimAM(nn.Module):
         n = x.shape[2] * x.shape[3] - 1
         d = (x - x.mean(dim=(2, 3), keepdim=True)).pow(2)
         # max(n, 1) keeps a 1x1 map (tiny inputs) finite instead of dividing by zero.
-        y = d / (4 * (d.sum(dim=(2, 3), keepdim=True) / max(n, 1) + self.lam)) + 0.5
-        return x * torch.sigmoid(y)
+        denom = 4 * (d.sum(dim=(2, 3), keepdim=True) / max(n, 1) + self.lam)
+        if torch.is_grad_enabled() and x.requires_grad:
+            return x * torch.sigmoid(d / denom + 0.5)
+        # Without autograd the same operations run in place on d: on CPU, allocating a fresh
+        # full-size tensor for each step costs more than the arithmetic (about 1.7x overall).
+        return d.div_(denom).add_(0.5).sigmoid_().mul_(x)
 
 
 class C3(nn.Module):

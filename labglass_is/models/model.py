@@ -16,7 +16,7 @@ from torch import nn
 
 from .attention import EdgeGate
 from .configs import ModelConfig, SizeConfig, get_config, get_size
-from .edge import EdgeBranch, EdgeBranchLite
+from .edge import EdgeBranch, EdgeBranchFast, EdgeBranchLite
 from .head import Segment
 from .layers import C3, SPPF, Conv, scale_depth, scale_width
 
@@ -67,7 +67,8 @@ class EdgeYOLO(nn.Module):
         self.gates = nn.ModuleDict()
         if config.edge is not None:
             in_chs = [c(128), c(256), c(512), c(1024)]
-            self.edge = EdgeBranch(in_chs) if config.edge == "reference" else EdgeBranchLite(in_chs)
+            branch = {"reference": EdgeBranch, "lite": EdgeBranchLite, "fast": EdgeBranchFast}
+            self.edge = branch[config.edge](in_chs)
             att = self.edge.att_ch
             self.gates["p5"] = EdgeGate(c(1024), att)  # layer 11, on the SPPF output
             self.gates["p4"] = EdgeGate(c(512), att)  # layer 14, on backbone layer 6
@@ -142,5 +143,5 @@ class EdgeYOLO(nn.Module):
 
 def build_model(name: str, nc: int, size: str = "s") -> EdgeYOLO:
     """Build the named configuration (``baseline``, ``simam``, ``p2``, ``p2-edge``, ``full``,
-    ``full-lite``, ``edge-v3``) for ``nc`` classes at size ``n``/``s``/``m``."""
+    ``full-lite``, ``full-fast``, ``edge-v3``) for ``nc`` classes at size ``n``/``s``/``m``."""
     return EdgeYOLO(get_config(name), nc, get_size(size))
