@@ -49,6 +49,7 @@ class Progress:
         self.enabled = enabled
         self.every_s = every_s
         self.n = 0
+        self.note = ""
         self._t0 = time.perf_counter()
         self._last_line = self._t0
         self._bar: Any = None
@@ -58,6 +59,12 @@ class Progress:
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream)
+
+    def set_note(self, note: str) -> None:
+        """A short status (e.g. the running loss) shown beside the count."""
+        self.note = note
+        if self._bar is not None:
+            self._bar.set_postfix_str(note, refresh=False)
 
     def update(self, n: int = 1) -> None:
         self.n += n
@@ -79,6 +86,8 @@ class Progress:
             if self.n < self.total and rate > 0:
                 parts.append(f"ETA {_duration((self.total - self.n) / rate)}")
         parts.append(f"elapsed {_duration(elapsed)}")
+        if self.note:
+            parts.append(self.note)
         print(", ".join(parts), file=self.stream, flush=True)
 
     def close(self) -> None:

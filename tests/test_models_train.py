@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import cv2
@@ -264,3 +265,12 @@ def test_dataset_reader_rejects_missing_images(toy, tmp_path):
     cv2.imwrite(str(tmp_path / "toy_0000.png"), img[:50])
     with pytest.raises(LabglassError, match="annotation says 96x96"):
         ds[0]
+
+
+def test_training_reports_progress_without_a_terminal(toy, tmp_path, capsys):
+    train(_tiny_cfg(toy, tmp_path / "p", epochs=1, progress=True))
+    err = capsys.readouterr().err  # captured: not a terminal
+    line = next(x for x in err.splitlines() if x.startswith("epoch 1/1: "))
+    assert re.match(r"epoch 1/1: \d+/\d+ step, [0-9.]+ step/s, 100 %, elapsed .*, loss ", line)
+    train(_tiny_cfg(toy, tmp_path / "q", epochs=1, progress=False))
+    assert "epoch 1/1" not in capsys.readouterr().err

@@ -25,6 +25,7 @@ def register(sub) -> None:
     )
     p.add_argument("--batch", type=int, default=1, help="images per forward pass (default 1)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")
+    p.add_argument("--quiet", action="store_true", help="no progress reporting")
     p.set_defaults(func=_run)
 
 
@@ -48,6 +49,7 @@ def _run(args: argparse.Namespace) -> int:
         max_det=args.max_det,
         batch=args.batch,
         device=args.device,
+        progress=not args.quiet,
     )
     write_json(args.out, results, indent=None)
     print(f"{len(results)} instances in {n_images} images -> {args.out}")

@@ -44,7 +44,7 @@ def register(sub) -> None:
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--threads", type=int, default=None)
-    add_output_flags(p)
+    add_output_flags(p, what="run summary", progress=True)
     p.set_defaults(func=_run)
 
 
@@ -80,6 +80,7 @@ def _run(args: argparse.Namespace) -> int:
         device=args.device,
         workers=args.workers,
         threads=args.threads,
+        progress=not args.quiet,
     )
     if args.resume and args.epochs is not None:
         from ..errors import LabglassError

@@ -182,9 +182,11 @@ def predict_folder(
     max_det: int = 100,
     batch: int = 1,
     device: str = "cpu",
+    progress: bool = True,
 ) -> tuple[list[dict], int]:
     """COCO results for the images of ``folder`` (those named by ``data`` with their ids, or
-    every image file in sorted order with ids 1..N); returns (results, number of images)."""
+    every image file in sorted order with ids 1..N); returns (results, number of images).
+    ``progress``: a bar on a terminal, timed lines on stderr otherwise."""
     from ..errors import LabglassError
     from ..io.coco import read_coco
     from .data import read_image
@@ -210,12 +212,15 @@ def predict_folder(
             return im
 
         items = [(i + 1, lambda p=p: _read(p)) for i, p in enumerate(files)]
-    from tqdm import tqdm
+    from ..progress import Progress
 
     results: list[dict] = []
-    for s in tqdm(range(0, len(items), batch), desc="predict", disable=None):
+    bar = Progress(len(items), "predict", unit="img", enabled=progress)
+    for s in range(0, len(items), batch):
         chunk = items[s : s + batch]
         preds = predictor.predict([load() for _, load in chunk], batch_size=batch)
         for (iid, _), p in zip(chunk, preds):
             results.extend(p.to_coco_results(iid))
+        bar.update(len(chunk))
+    bar.close()
     return results, len(items)

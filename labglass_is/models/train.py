@@ -31,6 +31,7 @@ from torch import nn
 from ..atomic import write_bytes, write_json, write_text
 from ..errors import LabglassError
 from ..io.coco import read_coco
+from ..progress import Progress
 from .checkpoint import read_checkpoint, save_checkpoint, taxonomy_to_dict
 from .data import AugmentConfig, SegDataset, collate, file_sha256
 from .ddp import DistInfo, any_rank, barrier, cleanup_distributed, setup_distributed, shard_indices
@@ -418,8 +419,6 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
         over = over or (cfg.max_steps is not None and session_steps >= cfg.max_steps)
         return any_rank(over, info)
 
-    from tqdm import tqdm
-
     while epoch < cfg.epochs:
         dataset.set_epoch(epoch)
         order = shard_indices(epoch_order(len(dataset), cfg.seed, epoch), info)
@@ -434,16 +433,16 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             generator=torch.Generator().manual_seed(cfg.seed * 7919 + epoch),
         )
         ddp_model.train()
-        bar = tqdm(
-            loader,
-            total=len(batches) - start_batch,
-            desc=f"epoch {epoch + 1}/{cfg.epochs}",
-            disable=not (cfg.progress and info.is_main and sys.stderr.isatty()),
-            file=sys.stderr,
+        # a bar on a terminal; elsewhere a line every ~10 s and one when the epoch ends
+        bar = Progress(
+            len(batches) - start_batch,
+            f"epoch {epoch + 1}/{cfg.epochs}",
+            unit="step",
+            enabled=cfg.progress and info.is_main,
         )
         stopped = False
         b_index = start_batch
-        for batch in bar:
+        for batch in loader:
             if budget_spent():
                 stopped = True
                 break
@@ -472,7 +471,8 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             n_steps_epoch += 1
             session_steps += 1
             b_index += 1
-            bar.set_postfix(loss=f"{sums['total'] / n_steps_epoch:.3f}", lr=f"{lr:.2e}")
+            bar.set_note(f"loss {sums['total'] / n_steps_epoch:.3f}, lr {lr:.2e}")
+            bar.update()
         bar.close()
         finished = b_index >= len(batches)
         if n_steps_epoch == 0:  # budget ran out before any step of this epoch
