@@ -39,8 +39,9 @@ The main path through the library, one call per stage (each name resolves on fir
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .lazy import lazy_exports
 
 __version__ = "0.1.0"
 
@@ -76,11 +77,5 @@ if TYPE_CHECKING:
     from .metrics import boundary_f_score, evaluate
     from .splits import split_dataset
 
-
-def __getattr__(name: str) -> Any:
-    # Lazy, so that `labglass --help` does not pay for numpy, OpenCV and pycocotools.
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'labglass_is' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
+# Lazy, so that `labglass --help` does not pay for numpy, OpenCV and pycocotools.
+__getattr__ = lazy_exports(__name__, _EXPORTS, globals())

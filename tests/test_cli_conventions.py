@@ -122,3 +122,21 @@ def test_ablation_default_configs_are_all_configs():
 
     ns = dict(LEAVES)["bench ablation"].parse_args(["--data", "d"])
     assert tuple(ns.configs.split(",")) == ALL_CONFIGS
+
+
+def test_an_output_path_that_is_an_input_is_refused_before_reading(tmp_path, run_cli):
+    from conftest import fixture_path
+
+    d = fixture_path("coco_val2014_100")
+    gt = tmp_path / "gt.json"
+    gt.write_bytes((d / "instances_val2014_100.json").read_bytes())
+    before = gt.read_bytes()
+    pred = d / "instances_val2014_fakesegm100_results.json"
+    for argv in (
+        ["eval", "--gt", gt, "--pred", pred, "--report", gt],
+        ["validate", gt, "--report", gt],
+        ["qa", gt, "--out", gt, "--quiet"],
+    ):
+        code, out, err = run_cli(*argv)
+        assert code == 1 and "would overwrite an input file" in err, (argv, err)
+        assert gt.read_bytes() == before

@@ -399,9 +399,10 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
     cfg: BaselineConfig | None = load_baseline_config(run.config) if run.config else None
     # an adapter passed in is already loaded; otherwise a missing framework is reported
     # before any data is read
-    name = adapter.name if adapter is not None else resolve(run.adapter, cfg)[0].name
     if adapter is None:
-        require_available(resolve(run.adapter, cfg)[0])
+        spec = resolve(run.adapter, cfg)[0]
+        require_available(spec)
+    name = adapter.name if adapter is not None else spec.name
     if run.images is None and not is_precomputed_name(name):
         raise LabglassError(
             f"--images is required: the {name} adapter predicts from the image files "

@@ -37,23 +37,21 @@ def show_progress(args: argparse.Namespace) -> bool:
     return not getattr(args, "quiet", False)
 
 
-def refuse_overwriting_inputs(args: argparse.Namespace, inputs: Iterable[Path | None]) -> None:
-    """Stop before any work when ``--report`` names one of the command's input files."""
-    report = getattr(args, "report", None)
-    if report is None:
-        return
-    target = Path(report).resolve()
-    for path in inputs:
-        if path is not None and Path(path).resolve() == target:
-            raise LabglassError("--report would overwrite an input file", path=report)
+def refuse_overwriting_inputs(
+    args: argparse.Namespace, inputs: Iterable[Path | None], outputs: Iterable[str] = ("report",)
+) -> None:
+    """Stop before any work when an output flag (``--report``, or the ``outputs`` named) names
+    one of the command's input files."""
+    sources = {Path(p).resolve() for p in inputs if p is not None}
+    for flag in outputs:
+        target = getattr(args, flag, None)
+        if target is not None and Path(target).resolve() in sources:
+            raise LabglassError(f"--{flag} would overwrite an input file", path=target)
 
 
 def emit(args: argparse.Namespace, record: dict[str, Any], text: str | None) -> None:
     """Save ``record`` to ``--report`` if given; print it as JSON with ``--json``, else ``text``."""
-    from ..atomic import write_json
-
-    if getattr(args, "report", None) is not None:
-        write_json(args.report, record)
+    save_report(args, record)
     if getattr(args, "json", False):
         json.dump(record, sys.stdout, indent=2, default=str)
         print()

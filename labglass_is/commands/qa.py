@@ -84,9 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..qa import build_qa_recording, spawn_viewer
 
     inputs = [args.dataset, args.pred, args.manifest, args.findings, *args.scene]
-    refuse_overwriting_inputs(args, inputs)
-    if args.out.resolve() in {Path(p).resolve() for p in inputs if p is not None}:
-        raise LabglassError("--out would overwrite an input file", path=args.out)
+    refuse_overwriting_inputs(args, inputs, outputs=("report", "out"))
     ds = read_coco(args.dataset)
     images = None if args.no_images else (args.images or args.dataset.parent)
     findings = args.findings

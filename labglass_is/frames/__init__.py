@@ -7,34 +7,27 @@ Public API: :func:`extract_frames`, :class:`FrameFilterConfig`, :class:`Extracti
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from ..lazy import lazy_exports
 
 # Names resolve on first use, so that importing ``labglass_is.frames.config`` (which the command
 # line does to build its options) does not load OpenCV.
 _EXPORTS = {
-    "DROP_REASONS": "video",
-    "MANIFEST_NAME": "manifest",
-    "ExtractionReport": "extract",
-    "FrameFilterConfig": "config",
-    "ManifestEntry": "manifest",
-    "ProvenanceJoin": "provenance",
-    "VideoReport": "video",
-    "assign_video_ids": "extract",
-    "dataset_from_manifest": "to_dataset",
-    "extract_frames": "extract",
-    "join_manifest": "provenance",
-    "process_video": "video",
-    "read_manifest": "manifest",
-    "write_manifest": "manifest",
+    "DROP_REASONS": ".video",
+    "MANIFEST_NAME": ".manifest",
+    "ExtractionReport": ".extract",
+    "FrameFilterConfig": ".config",
+    "ManifestEntry": ".manifest",
+    "ProvenanceJoin": ".provenance",
+    "VideoReport": ".video",
+    "assign_video_ids": ".extract",
+    "dataset_from_manifest": ".to_dataset",
+    "extract_frames": ".extract",
+    "join_manifest": ".provenance",
+    "process_video": ".video",
+    "read_manifest": ".manifest",
+    "write_manifest": ".manifest",
 }
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS, globals())

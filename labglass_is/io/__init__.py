@@ -6,9 +6,9 @@ options (:mod:`labglass_is.io.options`).
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from ..lazy import lazy_exports
 from .options import (
     CocoReadOptions,
     CocoWriteOptions,
@@ -32,20 +32,17 @@ if TYPE_CHECKING:
 # The registry imports every format module (OpenCV, YAML, ...); importing it only when one of
 # these names is used keeps ``from labglass_is.io.coco import ...`` as light as it was.
 _LAZY = {
-    "FORMATS": "formats",
-    "detect_format": "formats",
-    "get_format": "formats",
-    "read_dataset": "formats",
-    "write_dataset": "formats",
-    "Notes": "_common",
-    "WriteReport": "_common",
+    "FORMATS": ".formats",
+    "detect_format": ".formats",
+    "get_format": ".formats",
+    "read_dataset": ".formats",
+    "write_dataset": ".formats",
+    "Notes": "._common",
+    "WriteReport": "._common",
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _LAZY, globals())
 
 
 __all__ = [
