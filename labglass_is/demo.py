@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from .atomic import write_json, write_text
 from .errors import LabglassError
+from .threads import apply_threads, plan_threads
 
 if TYPE_CHECKING:
     from .dataset import Dataset
@@ -44,6 +45,8 @@ class DemoConfig:
     train_epochs: int = 12
     train_minutes: float | None = 5.0
     train_steps: int | None = None
+    #: ``--threads``: a count, ``auto`` (idle usable cores) or ``torch`` (library defaults)
+    threads: int | str = "auto"
     progress: bool = True
 
     @classmethod
@@ -167,6 +170,7 @@ class DemoState:
     split_files: dict[str, Path] = field(default_factory=dict)
     weights: Path | None = None
     train_budget: str = ""
+    threads: int | None = None
     predictions: Path | None = None
 
     def need(self, name: str) -> Any:
@@ -235,7 +239,8 @@ def stage_convert(cfg: DemoConfig, st: DemoState) -> StageOutput:
     rep = convert(st.need("synth").annotations, coco, "labelme", "coco")
     yolo = st.out / "dataset" / "yolo_seg"
     yolo_opts = YoloSegWriteOptions(image_root=st.need("images"))
-    rep_y = convert(coco, yolo, "coco", "yolo-seg", write_options=yolo_opts)
+    # the demo owns its output folder: a rerun replaces its stages' folders whole
+    rep_y = convert(coco, yolo, "coco", "yolo-seg", write_options=yolo_opts, overwrite=True)
     st.coco = coco
     return StageOutput(
         outputs={"COCO": str(coco), "YOLO-seg": str(yolo)},
@@ -280,6 +285,7 @@ def stage_split(cfg: DemoConfig, st: DemoState) -> StageOutput:
         group_by="scene",
         seed=cfg.seed,
         images=st.need("images"),
+        overwrite=True,
     )
     st.splits = run.result.splits
     st.split_files = run.paths
@@ -298,7 +304,9 @@ def stage_split(cfg: DemoConfig, st: DemoState) -> StageOutput:
 def stage_card(cfg: DemoConfig, st: DemoState) -> StageOutput:
     from .stats import write_dataset_card
 
-    path = write_dataset_card(st.need("splits"), st.out / "card", title="Synthetic LabGlass demo")
+    path = write_dataset_card(
+        st.need("splits"), st.out / "card", title="Synthetic LabGlass demo", overwrite=True
+    )
     return StageOutput(outputs={"card": str(path)})
 
 
@@ -334,6 +342,7 @@ def stage_train(cfg: DemoConfig, st: DemoState) -> StageOutput:
                 out=str(st.out / "train"),
                 progress=cfg.progress,
                 val_every=10**6 if cfg.quick else 4,
+                threads=st.threads,
             )
         )
     )
@@ -377,6 +386,7 @@ def stage_bench(cfg: DemoConfig, st: DemoState) -> StageOutput:
         imgsz=cfg.train_imgsz,
         notes=[f"demo run: trained for {st.train_budget} on the demo's split"],
         progress=cfg.progress,
+        threads=st.threads,
     )
     record_path = board / "results" / f"{name}.json"
     record = json.loads(record_path.read_text(encoding="utf-8"))
@@ -487,6 +497,9 @@ def run_demo(cfg: DemoConfig) -> DemoSummary:
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     state = DemoState(out=out)
+    plan = apply_threads(plan_threads(cfg.threads))
+    state.threads = plan.threads
+    _log(f"== threads: {plan.threads or 'library defaults'} ({plan.reason})")
     results = [run_stage(k, stage, cfg, state) for k, stage in enumerate(STAGES, 1)]
     summary = DemoSummary(
         config={k: str(v) if isinstance(v, Path) else v for k, v in cfg.__dict__.items()},

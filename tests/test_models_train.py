@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 import re
 from pathlib import Path
 
@@ -274,3 +275,46 @@ def test_training_reports_progress_without_a_terminal(toy, tmp_path, capsys):
     assert re.match(r"epoch 1/1: \d+/\d+ step, [0-9.]+ step/s, 100 %, elapsed .*, loss ", line)
     train(_tiny_cfg(toy, tmp_path / "q", epochs=1, progress=False))
     assert "epoch 1/1" not in capsys.readouterr().err
+
+
+def test_budget_clock_reserves_validation_and_saving():
+    from labglass_is.models.train import _BudgetClock
+
+    clock = _BudgetClock(batch=4, n_val_images=40)
+    clock.stepped(1.0)
+    # before any validation: estimated from the step time (40 images, a third of a step each)
+    assert clock.reserve() == pytest.approx(2.0 + 40 * 0.6 * 1.0 / 4 + 1.5)
+    clock.validated(30.0)
+    clock.saved(2.0)
+    assert clock.reserve() == pytest.approx(33.0 + 3.0)
+    clock.stepped(3.0)  # smoothed, not replaced
+    assert clock.step_s == pytest.approx(0.7 + 0.9)
+    assert _BudgetClock(batch=4, n_val_images=0).reserve() == pytest.approx(1.5)
+
+
+def test_time_budget_includes_a_slow_validation(toy, tmp_path, monkeypatch):
+    """A run stops within its budget + 5 % although each validation takes 2 s: the budget
+    covers validating and saving after the last step, not only the steps."""
+    import importlib
+    import time as _time
+
+    train_mod = importlib.import_module("labglass_is.models.train")
+
+    real = train_mod.validate
+
+    def slow_validate(*a, **kw):
+        _time.sleep(2.0)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(train_mod, "validate", slow_validate)
+    # 8 steps an epoch and validation only when the budget stops the run: the stop lands
+    # mid-epoch, and the first validation's time must be estimated, not measured
+    data = make_toy_dataset(tmp_path / "toy16", n_images=16, size=(64, 64), seed=1)
+    budget_s = 12.0
+    cfg = _tiny_cfg(data, tmp_path / "v", epochs=1000, max_minutes=budget_s / 60, max_det=5)
+    run = train(replace(cfg, val=str(data), images=str(data.parent), val_every=1000))
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["stop_reason"] == "budget"
+    assert summary["last_row"] is not None
+    assert summary["session_s"] <= budget_s * 1.05, summary
+    assert summary["budget_s"] == pytest.approx(budget_s)

@@ -133,6 +133,7 @@ def run_demo_benchmark(
     imgsz: int | None = None,
     notes: list[str] | None = None,
     progress: bool | None = None,
+    threads: int | None = None,
 ) -> LeaderboardBuild:
     """Score ``weights`` on a split into ``out_root/results/NAME.json``; render the board.
 
@@ -157,6 +158,7 @@ def run_demo_benchmark(
             copy_gt_to=out_root / "data" / f"{name}_gt.json",
             notes=notes or ["demo run: short timing, not the benchmark's timing protocol"],
             progress=progress,
+            threads=threads,
         )
     )
     return build_leaderboard(out_root)

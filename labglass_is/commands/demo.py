@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._output import add_output_flags, emit, show_progress
+from ..threads import add_threads_flag
+from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="exit 0 even when a stage produced nothing usable (e.g. an untrained model)",
     )
+    add_threads_flag(p)
     add_output_flags(p, what="summary", progress=True)
     p.set_defaults(func=_run)
 
@@ -36,9 +38,11 @@ def _run(args: argparse.Namespace) -> int:
 
     from ..demo import DemoConfig, run_demo
 
+    refuse_overwriting_inputs(args, [], folders=("out",))
     cfg = replace(
         DemoConfig.for_mode(args.out, quick=args.quick, seed=args.seed),
         progress=show_progress(args),
+        threads=args.threads,
     )
     summary = run_demo(cfg)
     emit(args, summary.to_dict(), f"{summary.text()}\n\nall outputs are under {cfg.out.resolve()}")

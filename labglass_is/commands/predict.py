@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from ..threads import add_threads_flag
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -25,6 +27,7 @@ def register(sub) -> None:
     )
     p.add_argument("--batch", type=int, default=1, help="images per forward pass (default 1)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")
+    add_threads_flag(p)
     p.add_argument("--quiet", action="store_true", help="no progress reporting")
     p.set_defaults(func=_run)
 
@@ -35,10 +38,14 @@ def _run(args: argparse.Namespace) -> int:
     from ..atomic import write_json
     from ..errors import LabglassError
     from ..models.predict import predict_folder
+    from ..threads import apply_threads, plan_threads
+    from ._output import refuse_overwriting_inputs
 
+    refuse_overwriting_inputs(args, [args.weights, args.images, args.data], outputs=("out",))
     folder = Path(args.images)
     if not folder.is_dir():
         raise LabglassError("image folder not found", path=folder, record="--images")
+    apply_threads(plan_threads(args.threads))
     results, n_images = predict_folder(
         args.weights,
         folder,

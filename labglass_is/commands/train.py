@@ -6,7 +6,8 @@ import argparse
 import json
 import os
 
-from ._output import add_output_flags, save_report
+from ..threads import add_threads_flag
+from ._output import add_output_flags, refuse_overwriting_inputs, save_report
 
 
 def register(sub) -> None:
@@ -42,8 +43,8 @@ def register(sub) -> None:
     p.add_argument("--val-every", type=int, default=1)
     p.add_argument("--save-period", type=int, default=1)
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
-    p.add_argument("--workers", type=int, default=0)
-    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (default 0)")
+    add_threads_flag(p)
     add_output_flags(p, what="run summary", progress=True)
     p.set_defaults(func=_run)
 
@@ -52,7 +53,12 @@ def _run(args: argparse.Namespace) -> int:
     from ..models.data import AugmentConfig
     from ..models.loss import LossWeights
     from ..models.train import TrainConfig, train
+    from ..threads import apply_threads, plan_threads
 
+    # the run folder is resumable (--resume continues it): refused only when it hits an input
+    inputs = [args.data, args.val, args.images, args.val_images]
+    refuse_overwriting_inputs(args, inputs, folders=("out",))
+    plan = apply_threads(plan_threads(args.threads, args.workers))
     cfg = TrainConfig(
         data=args.data or "",
         images=args.images or "",
@@ -79,7 +85,7 @@ def _run(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes,
         device=args.device,
         workers=args.workers,
-        threads=args.threads,
+        threads=plan.threads,
         progress=not args.quiet,
     )
     if args.resume and args.epochs is not None:

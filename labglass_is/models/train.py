@@ -411,11 +411,13 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
     session_steps = 0
     last_saved = ckpt is not None  # the resumed state is on disk already
 
+    clock = _BudgetClock(per_rank, len(val_ds.images) if val_ds is not None else 0)
+
     def budget_spent() -> bool:
         # At least one step per session, so a tiny budget still leaves a usable checkpoint.
         if session_steps == 0:
             return False
-        over = deadline is not None and time.monotonic() > deadline
+        over = deadline is not None and clock.would_overrun(deadline)
         over = over or (cfg.max_steps is not None and session_steps >= cfg.max_steps)
         return any_rank(over, info)
 
@@ -446,6 +448,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             if budget_spent():
                 stopped = True
                 break
+            t_step = time.monotonic()
             step = epoch * n_batches + b_index
             lr = set_lr(opt, cfg, epoch, step, warmup_iters)
             imgs = batch["images"].to(device, non_blocking=True)
@@ -471,6 +474,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             n_steps_epoch += 1
             session_steps += 1
             b_index += 1
+            clock.stepped(time.monotonic() - t_step)
             bar.set_note(f"loss {sums['total'] / n_steps_epoch:.3f}, lr {lr:.2e}")
             bar.update()
         bar.close()
@@ -499,6 +503,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             fitness = -row["train_total"]
             if scored:
                 eval_model = ema.ema if ema is not None else model
+                t_val = time.monotonic()
                 headline = validate(
                     eval_model,
                     val_ds,
@@ -509,6 +514,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
                     max_det=cfg.max_det,
                     device=str(device),
                 )
+                clock.validated(time.monotonic() - t_val)
                 fitness = val_fitness(headline)
                 row.update(headline.to_dict(), fitness=fitness)
             # Without a validation set "best" is the lowest training loss among saved epochs.
@@ -527,6 +533,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
                 epoch_next, batch_next = epoch, b_index
             last_saved = False
             shown = rows if finished else [*rows, row]
+            t_save = time.monotonic()
             if periodic or not finished or improved:
                 ck = payload(epoch_next, batch_next)
                 if periodic or not finished:
@@ -537,6 +544,7 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
             if periodic or not finished or scored:
                 _write_log(run_dir, shown)
                 plot_results(run_dir, shown)
+            clock.saved(time.monotonic() - t_save)
         elif finished:
             sums = {k: 0.0 for k in sums}
             n_steps_epoch = 0
@@ -556,12 +564,58 @@ def _train(cfg: TrainConfig, ckpt: dict[str, Any] | None, info: DistInfo) -> Pat
                 "best_fitness": best_fitness if math.isfinite(best_fitness) else None,
                 "last_row": rows[-1] if rows else None,
                 "elapsed_s": round(elapsed_before + time.monotonic() - t_start, 2),
+                "session_s": round(time.monotonic() - t_start, 2),
+                "budget_s": None if cfg.max_minutes is None else cfg.max_minutes * 60,
+                "threads": torch.get_num_threads(),
                 "best": str(run_dir / "best.pt"),
                 "last": str(run_dir / "last.pt"),
             },
         )
     barrier(info)  # other ranks return only once the run directory is complete
     return run_dir
+
+
+class _BudgetClock:
+    """When to stop so that a time budget covers the whole run, validation and saving included.
+
+    A step is started only when it, the validation that follows the last step and the
+    checkpoint writes all still fit before the deadline. Their durations are measured as the
+    run goes; before the first validation it is estimated from the step time (a forward pass
+    is about a third of a training step, plus post-processing and scoring), so even a run that
+    never validated before stops in time (docs/model.md, "Budgets").
+    """
+
+    def __init__(self, batch: int, n_val_images: int) -> None:
+        self.batch = max(batch, 1)
+        self.n_val = n_val_images
+        self.step_s: float | None = None
+        self.val_s: float | None = None
+        self.save_s = 1.0
+
+    def stepped(self, seconds: float) -> None:
+        # a smoothed step time: one slow step (a page fault, a neighbour's burst) should not
+        # stop a run, a machine that became busy should
+        self.step_s = seconds if self.step_s is None else 0.7 * self.step_s + 0.3 * seconds
+
+    def validated(self, seconds: float) -> None:
+        self.val_s = seconds
+
+    def saved(self, seconds: float) -> None:
+        self.save_s = max(seconds, 0.2)
+
+    def reserve(self) -> float:
+        """Seconds the work after the last step will take."""
+        step = self.step_s or 0.0
+        if not self.n_val:
+            val = 0.0
+        elif self.val_s is not None:
+            val = 1.1 * self.val_s
+        else:
+            val = 2.0 + self.n_val * 0.6 * step / self.batch
+        return val + 1.5 * self.save_s
+
+    def would_overrun(self, deadline: float) -> bool:
+        return time.monotonic() + (self.step_s or 0.0) + self.reserve() > deadline
 
 
 def broadcast_path(path: Path, info: DistInfo) -> str:

@@ -1,0 +1,145 @@
+"""How many CPU threads a job uses, chosen on purpose (docs/conventions.md, "Threads").
+
+Torch and OpenCV start one intra-op thread per core and spin them for every operator. On a
+machine where other work already occupies the cores, every parallel region then waits for its
+slowest thread to be scheduled: measured on 2 cores at load 10, ``labglass predict`` on 3
+images took 107 s with torch's default threads and 32 s with one. So the default here is the
+number of cores this process may use *that are not already busy*: the cores in its CPU
+affinity mask less the one-minute load average, at least one. ``--threads N`` overrides it.
+
+DataLoader workers are processes of their own; a job with ``workers`` of them gets that many
+fewer intra-op threads, so the two never add up to more than the usable cores.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import LabglassError
+
+#: ``--threads`` values: a positive count, ``auto`` (the default above) or ``torch`` (leave
+#: torch's and OpenCV's own defaults alone, for comparisons).
+AUTO = "auto"
+LIBRARY_DEFAULT = "torch"
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (its affinity mask; the whole machine where unknown)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(len(os.sched_getaffinity(0)), 1)
+    return max(os.cpu_count() or 1, 1)
+
+
+def busy_cores() -> float:
+    """The one-minute load average: how many cores other work keeps busy (0 where unknown)."""
+    try:
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        return 0.0
+
+
+def auto_threads(workers: int = 0, *, cores: int | None = None, load: float | None = None) -> int:
+    """The default thread count: idle usable cores less the loader's worker processes."""
+    cores = usable_cores() if cores is None else cores
+    load = busy_cores() if load is None else load
+    idle = round(cores - load)
+    return max(min(idle, cores) - max(workers, 0), 1)
+
+
+def parse_threads(value: str | int | None) -> int | str:
+    """A ``--threads`` value: a positive int, ``auto`` or ``torch`` (None means ``auto``)."""
+    if value is None:
+        return AUTO
+    if isinstance(value, int):
+        text = str(value)
+    else:
+        text = value.strip().lower()
+    if text in (AUTO, LIBRARY_DEFAULT):
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n <= 0:
+        raise LabglassError(
+            f"--threads must be a positive integer, 'auto' or 'torch', got {value!r}",
+            record="--threads",
+        )
+    return n
+
+
+@dataclass(frozen=True)
+class ThreadPlan:
+    """What a job was given: intra-op threads, loader workers, and why."""
+
+    threads: int | None  # None: the libraries' own defaults were left alone
+    workers: int
+    cores: int
+    load: float
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "threads": self.threads,
+            "workers": self.workers,
+            "usable_cores": self.cores,
+            "load_1min": round(self.load, 2),
+            "reason": self.reason,
+        }
+
+
+def plan_threads(requested: str | int | None = None, workers: int = 0) -> ThreadPlan:
+    """Decide the thread count for a job (nothing is changed yet; see :func:`apply_threads`)."""
+    choice = parse_threads(requested)
+    cores, load = usable_cores(), busy_cores()
+    if choice == LIBRARY_DEFAULT:
+        return ThreadPlan(None, workers, cores, load, "library defaults (--threads torch)")
+    if choice == AUTO:
+        n = auto_threads(workers, cores=cores, load=load)
+        why = f"auto: {cores} usable cores, load {load:.1f}"
+        if workers:
+            why += f", {workers} loader workers"
+        return ThreadPlan(n, workers, cores, load, why)
+    assert isinstance(choice, int)
+    if choice + workers > cores:
+        print(
+            f"labglass: warning: {choice} threads + {workers} loader workers exceed the "
+            f"{cores} usable cores; expect contention",
+            file=sys.stderr,
+        )
+    return ThreadPlan(choice, workers, cores, load, f"--threads {choice}")
+
+
+def apply_threads(plan: ThreadPlan) -> ThreadPlan:
+    """Set torch's intra-op threads and OpenCV's threads to the plan (where imported or cheap
+    to import); the libraries' defaults stay where the plan says so."""
+    if plan.threads is None:
+        return plan
+    os.environ.setdefault("OMP_NUM_THREADS", str(plan.threads))
+    try:
+        import torch
+    except ImportError:
+        pass
+    else:
+        torch.set_num_threads(plan.threads)
+    try:
+        import cv2
+    except ImportError:
+        pass
+    else:
+        cv2.setNumThreads(plan.threads)
+    return plan
+
+
+def add_threads_flag(parser: Any) -> None:
+    """The one ``--threads`` flag every command that computes uses."""
+    parser.add_argument(
+        "--threads",
+        default=AUTO,
+        metavar="N|auto|torch",
+        help="CPU threads for torch/OpenCV: a count, 'auto' (default: idle usable cores, at "
+        "least 1) or 'torch' (the libraries' own defaults)",
+    )
