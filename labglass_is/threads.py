@@ -5,7 +5,8 @@ machine where other work already occupies the cores, every parallel region then 
 slowest thread to be scheduled: measured on 2 cores at load 10, ``labglass predict`` on 3
 images took 107 s with torch's default threads and 32 s with one. So the default here is the
 number of cores this process may use *that are not already busy*: the cores in its CPU
-affinity mask less the one-minute load average, at least one. ``--threads N`` overrides it.
+affinity mask less those other work keeps busy (sampled from the kernel's CPU counters for
+0.2 s), at least one. ``--threads N`` overrides it.
 
 DataLoader workers are processes of their own; a job with ``workers`` of them gets that many
 fewer intra-op threads, so the two never add up to more than the usable cores.
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,12 +35,40 @@ def usable_cores() -> int:
     return max(os.cpu_count() or 1, 1)
 
 
-def busy_cores() -> float:
-    """The one-minute load average: how many cores other work keeps busy (0 where unknown)."""
+def busy_cores(sample_s: float = 0.2) -> float:
+    """How many of the usable cores other work keeps busy right now.
+
+    Measured from the kernel's CPU counters over ``sample_s`` while this process sleeps (so it
+    counts only the others); where those are unreadable, the one-minute load average, which
+    lags a neighbour that started or stopped in the last minute.
+    """
+    before = _cpu_counters()
+    if before is not None:
+        time.sleep(sample_s)
+        after = _cpu_counters()
+        if after is not None and after[0] > before[0]:
+            total, idle = after[0] - before[0], after[1] - before[1]
+            machine = os.cpu_count() or 1
+            busy_machine = machine * (total - idle) / total
+            # the busy share of the machine that falls on the cores this process may use
+            return busy_machine * usable_cores() / machine
     try:
         return float(os.getloadavg()[0])
     except (OSError, AttributeError):
         return 0.0
+
+
+def _cpu_counters() -> tuple[int, int] | None:
+    """(total, idle) jiffies of all CPUs from /proc/stat, or None where unreadable."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = fh.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu":
+        return None
+    values = [int(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
+    return sum(values), values[3] + values[4]
 
 
 def auto_threads(workers: int = 0, *, cores: int | None = None, load: float | None = None) -> int:
@@ -86,7 +116,7 @@ class ThreadPlan:
             "threads": self.threads,
             "workers": self.workers,
             "usable_cores": self.cores,
-            "load_1min": round(self.load, 2),
+            "busy_cores": round(self.load, 2),
             "reason": self.reason,
         }
 
@@ -94,12 +124,13 @@ class ThreadPlan:
 def plan_threads(requested: str | int | None = None, workers: int = 0) -> ThreadPlan:
     """Decide the thread count for a job (nothing is changed yet; see :func:`apply_threads`)."""
     choice = parse_threads(requested)
-    cores, load = usable_cores(), busy_cores()
+    cores = usable_cores()
+    load = busy_cores() if choice == AUTO else 0.0
     if choice == LIBRARY_DEFAULT:
         return ThreadPlan(None, workers, cores, load, "library defaults (--threads torch)")
     if choice == AUTO:
         n = auto_threads(workers, cores=cores, load=load)
-        why = f"auto: {cores} usable cores, load {load:.1f}"
+        why = f"auto: {cores} usable cores, {load:.1f} busy"
         if workers:
             why += f", {workers} loader workers"
         return ThreadPlan(n, workers, cores, load, why)

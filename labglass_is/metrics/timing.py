@@ -74,6 +74,7 @@ def measure_latency(
     inputs: Sequence[Any] | None = None,
     sync: Callable[[], None] | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    on_call: Callable[[], None] | None = None,
 ) -> TimingStats:
     """Call ``fn`` ``warmup`` times untimed, then ``repeats`` times timed; median and IQR in ms.
 
@@ -81,7 +82,7 @@ def measure_latency(
     otherwise ``fn()``. ``sync`` is called before each clock reading (see
     :func:`cuda_synchronizer`). Fewer than 10 warm-up or 50 timed calls are allowed for quick
     checks but flagged ``protocol_ok=False``, so a record can never pass them off as the
-    benchmark's protocol.
+    benchmark's protocol. ``on_call`` runs after every call, outside the timed span (progress).
     """
     if repeats < 1:
         raise ValueError("repeats must be >= 1")
@@ -93,6 +94,8 @@ def measure_latency(
             fn()
         else:
             fn(inputs[i % len(inputs)])
+        if on_call is not None:
+            on_call()
 
     for i in range(warmup):
         call(i)
@@ -100,11 +103,14 @@ def measure_latency(
         sync()
     samples = []
     for i in range(repeats):
+        item = None if inputs is None else inputs[(warmup + i) % len(inputs)]
         t0 = clock()
-        call(warmup + i)
+        fn() if inputs is None else fn(item)
         if sync is not None:
             sync()
         samples.append((clock() - t0) * 1000.0)
+        if on_call is not None:
+            on_call()
     arr = np.asarray(samples, dtype=np.float64)
     p25, med, p75 = (float(v) for v in np.percentile(arr, [25, 50, 75]))
     return TimingStats(

@@ -24,7 +24,6 @@ scene's video (or at 1 view/s without video).
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -483,7 +482,7 @@ def render_benchmark(
     With ``amodal`` every instance also carries ``attributes["amodal_rle"]`` (the full
     silhouette, occluded parts included, COCO RLE) and ``attributes["visible_fraction"]``.
     """
-    from tqdm import tqdm
+    from ..progress import Progress
 
     spec = BenchmarkSpec(
         root=Path(out_dir),
@@ -505,9 +504,7 @@ def render_benchmark(
         root=spec.root, images_dir=spec.images_dir, annotations=spec.annotations, fmt=spec.fmt
     )
     state = BenchmarkState(paths=paths, sheet_picks=spec.sheet_picks())
-    bar = tqdm(
-        total=spec.n_frames, desc="synth", unit="frame", file=sys.stderr, disable=not progress
-    )
+    bar = Progress(spec.n_frames, "synth", unit="frame", enabled=progress)
     try:
         for i in range(spec.n_scenes):
             rs = render_scene(spec, i, state.mesh_files, on_frame=lambda: bar.update(1))
