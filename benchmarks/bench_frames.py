@@ -2,6 +2,11 @@
 and against ``ffmpeg -vf mpdecimate`` where ffmpeg is installed.
 
     python benchmarks/bench_frames.py [--seconds 20] [--repeats 5] [--keep DIR]
+    python benchmarks/bench_frames.py --whole-process [--minutes 10] [--shorts 30] [--repeats 3]
+
+The second form times ``labglass frames`` as a user runs it (a fresh process) against a fresh
+process that only decodes the same files, on a long static camera, a long moving one, many short
+videos and the real fixture video, and prints the ratio.
 
 The video is made here (a camera that pauses and pans over real photographs, with sensor
 noise), written with OpenCV's mp4v encoder and, when ffmpeg exists, also as H.264. Every
@@ -132,12 +137,102 @@ def bench_one(path: Path, n_frames: int, fps: float, repeats: int, work: Path) -
         )
 
 
+REAL_VIDEO = Path(__file__).resolve().parent.parent.parent / "shared/fixtures/lab_video"
+
+
+def _timed(cmd: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds of a fresh process (imports included)."""
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+
+
+_DECODE_ONLY = (
+    "import sys, cv2\n"
+    "for p in sys.argv[1:]:\n"
+    "    cap = cv2.VideoCapture(p)\n"
+    "    while cap.read()[0]:\n"
+    "        pass\n"
+)
+
+
+def whole_process_suite(minutes: float, shorts: int, repeats: int, work: Path) -> None:
+    """``labglass frames`` (a fresh process) against a fresh process that only decodes the same
+    files with OpenCV, on: a long static camera with walkers (OpenCV's vtest.avi kind), a long
+    hand-held moving camera, many short videos in one call, and the real fixture."""
+    from labglass_is.frames.synthetic import make_moving_video, make_static_video
+
+    static = work / "static_long.mp4"
+    moving = work / "moving_long.mp4"
+    n_static = make_static_video(static, seconds=60 * minutes, size=(384, 288), fps=10.0)
+    n_moving = make_moving_video(moving, seconds=60 * minutes, size=(320, 240), fps=15.0)
+    short_dir = work / "shorts"
+    short_dir.mkdir(exist_ok=True)
+    short_paths = []
+    for k in range(shorts):
+        p = short_dir / f"short_{k:03d}.mp4"
+        make_paused_video(p, seconds=4.0, size=(320, 240), fps=15.0, seed=k)
+        short_paths.append(p)
+    suites = [
+        (f"static camera {minutes:g} min 384x288", [static], n_static),
+        (f"moving camera {minutes:g} min 320x240", [moving], n_moving),
+        (f"{shorts} short videos 4 s 320x240", short_paths, 60 * shorts),
+    ]
+    real = REAL_VIDEO / "graduated_cylinder_848x464.mp4"
+    if real.is_file():
+        suites.append(("real fixture 848x464 (287 frames)", [real], 287))
+    print(f"\nwhole process, median of {repeats}: labglass frames vs OpenCV decode-only")
+    print(
+        f"  {'footage':36s} {'frames':>6s} {'decode s':>9s} {'frames s':>9s} "
+        f"{'dec fps':>8s} {'frames fps':>10s} {'ratio':>6s} {'cpu ratio':>9s}"
+    )
+    for name, paths, n in suites:
+        dec_w, dec_c, fr_w, fr_c = [], [], [], []
+        for _ in range(repeats):
+            w, c = _timed([sys.executable, "-c", _DECODE_ONLY, *map(str, paths)])
+            dec_w.append(w)
+            dec_c.append(c)
+            out = work / "out"
+            shutil.rmtree(out, ignore_errors=True)
+            cmd = [sys.executable, "-m", "labglass_is", "frames", *map(str, paths)]
+            w, c = _timed([*cmd, "--out", str(out), "--quiet"])
+            fr_w.append(w)
+            fr_c.append(c)
+        dw, dc = statistics.median(dec_w), statistics.median(dec_c)
+        fw, fc = statistics.median(fr_w), statistics.median(fr_c)
+        print(
+            f"  {name:36s} {n:6d} {dw:9.2f} {fw:9.2f} {n / dw:8.0f} {n / fw:10.0f} "
+            f"{fw / dw:6.2f} {fc / dc:9.2f}"
+        )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--keep", type=Path, default=None, help="keep the videos here")
+    ap.add_argument(
+        "--whole-process",
+        action="store_true",
+        help="only the whole-process suite (long static, long moving, many short, real)",
+    )
+    ap.add_argument("--minutes", type=float, default=10.0, help="whole-process: long videos")
+    ap.add_argument("--shorts", type=int, default=30, help="whole-process: short videos")
     args = ap.parse_args()
+    if args.whole_process:
+        with open("/proc/loadavg") as fh:
+            print(f"OpenCV {cv2.__version__}, load average {fh.read().split()[:3]}")
+        work = Path(tempfile.mkdtemp(prefix="bench_frames_wp_"))
+        try:
+            whole_process_suite(args.minutes, args.shorts, args.repeats, work)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        with open("/proc/loadavg") as fh:
+            print(f"load average at the end: {fh.read().split()[:3]}")
+        return 0
     cv2.setNumThreads(1)
     with open("/proc/loadavg") as fh:
         load = fh.read().split()[:3]

@@ -68,6 +68,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+    except OSError as exc:
+        # last resort for a file-system failure no write site turned into a LabglassError
+        print(f"labglass {args.command}: error: {_os_error_line(exc)}", file=sys.stderr)
+        return 1
+
+
+def _os_error_line(exc: OSError) -> str:
+    import os
+
+    reason = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc)) or "I/O error"
+    names = [str(n) for n in (exc.filename, exc.filename2) if n is not None]
+    text = f"{' -> '.join(names)}: {reason}" if names else reason
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":

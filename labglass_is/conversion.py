@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .atomic import check_folder_target
 from .dataset import Dataset, Image, Instance
 from .errors import LabglassError
 from .frames.provenance import join_manifest
-from .io.formats import detect_format, get_format, read_dataset, write_dataset
+from .io.formats import FOLDER_FORMATS, detect_format, get_format, read_dataset, write_dataset
+from .io.image_files import ImageFileError
 from .io.options import ReadOptions, WriteOptions
 from .label_map import apply_categories, load_categories, load_label_map
 from .taxonomy import Taxonomy
@@ -183,6 +185,7 @@ def convert(
     read_options: ReadOptions | None = None,
     write_options: WriteOptions | None = None,
     manifest: str | Path | None = None,
+    overwrite: bool = False,
 ) -> ConversionReport:
     """Convert an annotation set between formats; returns the report (see the module docstring).
 
@@ -195,7 +198,8 @@ def convert(
     format's options raise before anything is read. ``manifest`` (a ``labglass frames``
     ``manifest.jsonl``) gives the images the provenance of the frames of the same file name
     (:func:`~labglass_is.frames.join_manifest`), which annotation tools do not keep; the report
-    says how many matched.
+    says how many matched. A folder ``dst`` that exists and is not empty is refused unless
+    ``overwrite``, which replaces it whole once the new one is complete.
     """
     t0 = time.perf_counter()
     src, dst = Path(src), Path(dst)
@@ -205,6 +209,9 @@ def convert(
     writer = get_format(to_fmt, need="write")
     read_opts = reader.checked_read_options(read_options)
     write_opts = writer.checked_write_options(write_options)
+    read_opts = _image_path_rule(reader.name, read_opts, writer.name, write_opts)
+    if writer.name in FOLDER_FORMATS:
+        check_folder_target(dst, overwrite=overwrite)  # refused before the source is read
     if keep_categories and categories is not None:
         raise LabglassError("give either --categories or --keep-categories, not both")
     target: Taxonomy | None
@@ -226,7 +233,13 @@ def convert(
     )
     ds, lossy = sanitize(ds)
     lossy.update({k: v for k, v in read_notes.items() if k in LOSSY_READ_NOTES})
-    wrep = write_dataset(writer.name, ds, dst, write_opts)
+    try:
+        wrep = write_dataset(writer.name, ds, dst, write_opts, overwrite=overwrite)
+    except ImageFileError as exc:
+        if exc.path is not None:
+            raise
+        # a writer knows the image, not the annotation file it came from: name the source
+        raise ImageFileError(exc.message, path=src, record=exc.record) from None
     lossy.update(wrep.lossy)
 
     n_inst, n_crowd, n_ignore, n_box = _count(ds)
@@ -257,6 +270,36 @@ def convert(
         )
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def _pulls_found_images(writer: str, opts: WriteOptions) -> bool:
+    """Whether ``writer`` copies, links or embeds image files from where the reader found them
+    (with an ``image_root`` it reads ``image_root/file_name``, checked against that root)."""
+    if getattr(opts, "image_root", None) is not None:
+        return False
+    if writer == "yolo_seg":
+        return not getattr(opts, "labels_only", False)
+    if writer == "labelme":
+        return bool(getattr(opts, "embed_images", False))
+    return False
+
+
+def _image_path_rule(
+    reader: str, read_opts: ReadOptions, writer: str, write_opts: WriteOptions
+) -> ReadOptions:
+    """The LabelMe read options for this conversion: ``imagePath`` outside the root refused only
+    where the writer pulls that file's bytes into the output.
+
+    ``imagePath`` is relative to each JSON, and ``../images/a.jpg`` is how labelme itself saves a
+    file kept apart from its image (and how this project's LabelMe writer points at the real
+    image), so a path leading out is only refused when its bytes would land in the output
+    (YOLO-seg copies or links, ``--embed-images``); a COCO, CVAT or referencing LabelMe output
+    only names it. Every other reader resolves names against a root the user gave, and always
+    refuses.
+    """
+    if reader != "labelme" or _pulls_found_images(writer, write_opts):
+        return read_opts
+    return replace(read_opts, allow_outside_root=True)  # type: ignore[type-var]
 
 
 def _image_root_hint(img: Image, src: Path) -> str:

@@ -47,6 +47,8 @@ class DemoConfig:
     train_steps: int | None = None
     #: ``--threads``: a count, ``auto`` (idle usable cores) or ``torch`` (library defaults)
     threads: int | str = "auto"
+    #: run the stages up to and including this one (a key of :data:`STAGES`), then stop
+    until: str | None = None
     progress: bool = True
 
     @classmethod
@@ -226,7 +228,7 @@ def stage_frames(cfg: DemoConfig, st: DemoState) -> StageOutput:
             "kept": rep.kept,
             "kept fraction": rep.kept / max(total, 1),
             "dropped": dict(rep.dropped),
-            "near-duplicate clusters": rep.clusters,
+            "near-duplicate clusters (video frames)": rep.clusters,
         },
     )
 
@@ -276,10 +278,14 @@ def stage_validate(cfg: DemoConfig, st: DemoState) -> StageOutput:
 
 
 def stage_split(cfg: DemoConfig, st: DemoState) -> StageOutput:
-    from .splits import split_and_audit
+    from .splits import cluster_from_images, split_and_audit
 
+    ds = st.need("dataset")
+    # the rendered images' own near-duplicate clusters (the frames stage's are of the video
+    # frames, a different set), so that the dataset card counts what the dataset holds
+    cluster_from_images(ds, st.need("images"))
     run = split_and_audit(
-        st.need("dataset"),
+        ds,
         st.out / "splits",
         ratios=(0.6, 0.2, 0.2),
         group_by="scene",
@@ -296,7 +302,11 @@ def stage_split(cfg: DemoConfig, st: DemoState) -> StageOutput:
             **{f"{k} images": len(v) for k, v in st.splits.items()},
             "worst category deviation (pp)": rep.max_abs_deviation_pp,
             "random split's worst deviation (pp)": rep.random_max_abs_deviation_pp,
+            "near-duplicate clusters (dataset images)": len(
+                {img.provenance.cluster_id for img in ds.images}
+            ),
             "cross-split near-duplicates": len(run.leaks),
+            **({"warnings": rep.warnings} if rep.warnings else {}),
         },
     )
 
@@ -381,8 +391,9 @@ def stage_bench(cfg: DemoConfig, st: DemoState) -> StageOutput:
         st.need("weights"),
         board,
         name=name,
-        warmup=2 if cfg.quick else 10,
-        repeats=5 if cfg.quick else 50,
+        # a demo's timing is indicative (the record says so): few calls, each one shown
+        warmup=2 if cfg.quick else 5,
+        repeats=5 if cfg.quick else 20,
         imgsz=cfg.train_imgsz,
         notes=[f"demo run: trained for {st.train_budget} on the demo's split"],
         progress=cfg.progress,
@@ -454,6 +465,7 @@ class Stage:
     """One step of the demo: its name in the summary, what the log says, the function, and the
     state fields it cannot do without (when an earlier stage left one empty, it is skipped)."""
 
+    key: str  # what ``--until`` names
     name: str
     title: str
     run: Callable[[DemoConfig, DemoState], StageOutput]
@@ -462,37 +474,52 @@ class Stage:
 
 #: The demo, in the order the data flows.
 STAGES: tuple[Stage, ...] = (
-    Stage("render", "render synthetic scenes", stage_render),
-    Stage("frames", "extract frames from the trajectory videos", stage_frames),
-    Stage("convert", "convert LabelMe -> COCO -> YOLO-seg", stage_convert),
-    Stage("validate", "validate", stage_validate),
-    Stage("split", "split by scene + leak audit", stage_split),
-    Stage("dataset card", "dataset card", stage_card),
-    Stage("train", "train the edge-aware model", stage_train),
-    Stage("benchmark + leaderboard", "benchmark run + leaderboard", stage_bench, ("weights",)),
-    Stage("geometry Table III", "geometry Table III", stage_geometry),
-    Stage("QA recording", "QA recording", stage_qa),
+    Stage("render", "render", "render synthetic scenes", stage_render),
+    Stage("frames", "frames", "extract frames from the trajectory videos", stage_frames),
+    Stage("convert", "convert", "convert LabelMe -> COCO -> YOLO-seg", stage_convert),
+    Stage("validate", "validate", "validate", stage_validate),
+    Stage("split", "split", "split by scene + leak audit", stage_split),
+    Stage("card", "dataset card", "dataset card", stage_card),
+    Stage("train", "train", "train the edge-aware model", stage_train),
+    Stage(
+        "bench", "benchmark + leaderboard", "benchmark run + leaderboard", stage_bench, ("weights",)
+    ),
+    Stage("geometry", "geometry Table III", "geometry Table III", stage_geometry),
+    Stage("qa", "QA recording", "QA recording", stage_qa),
 )
 
 
-def run_stage(k: int, stage: Stage, cfg: DemoConfig, st: DemoState) -> StageResult:
+def stages_until(key: str | None) -> tuple[Stage, ...]:
+    """The stages from the first up to and including ``key`` (all of them for None)."""
+    if key is None:
+        return STAGES
+    keys = [s.key for s in STAGES]
+    if key not in keys:
+        raise LabglassError(f"unknown stage {key!r}; stages: {', '.join(keys)}", record="--until")
+    return STAGES[: keys.index(key) + 1]
+
+
+def run_stage(
+    k: int, stage: Stage, cfg: DemoConfig, st: DemoState, n_stages: int = len(STAGES)
+) -> StageResult:
     """Run one stage, announcing it on stderr and timing it."""
     missing = [n for n in stage.needs if getattr(st, n) is None]
     if missing:
         why = f"skipped: no {', '.join(missing)} from an earlier stage"
-        _log(f"== [{k}/{len(STAGES)}] {stage.title} {why}")
+        _log(f"== [{k}/{n_stages}] {stage.title} {why}")
         return StageResult(stage.name, 0.0, problems=[why], skipped=True)
-    _log(f"== [{k}/{len(STAGES)}] {stage.title} ...")
+    _log(f"== [{k}/{n_stages}] {stage.title} ...")
     t0 = time.perf_counter()
     out = stage.run(cfg, st)
     res = StageResult(stage.name, time.perf_counter() - t0, out.outputs, out.numbers, out.problems)
     state = "DEGRADED: " + "; ".join(res.problems) if res.degraded else "done"
-    _log(f"== [{k}/{len(STAGES)}] {stage.title} {state} in {res.seconds:.1f} s")
+    _log(f"== [{k}/{n_stages}] {stage.title} {state} in {res.seconds:.1f} s")
     return res
 
 
 def run_demo(cfg: DemoConfig) -> DemoSummary:
     """Run the whole pipeline into ``cfg.out``; returns what was written and the headlines."""
+    stages = stages_until(cfg.until)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -500,7 +527,7 @@ def run_demo(cfg: DemoConfig) -> DemoSummary:
     plan = apply_threads(plan_threads(cfg.threads))
     state.threads = plan.threads
     _log(f"== threads: {plan.threads or 'library defaults'} ({plan.reason})")
-    results = [run_stage(k, stage, cfg, state) for k, stage in enumerate(STAGES, 1)]
+    results = [run_stage(k, stage, cfg, state, len(stages)) for k, stage in enumerate(stages, 1)]
     summary = DemoSummary(
         config={k: str(v) if isinstance(v, Path) else v for k, v in cfg.__dict__.items()},
         stages=results,

@@ -18,17 +18,15 @@ canonical dataset".
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .dataset import IGNORE_ALL_ID, Dataset, Image, Instance
 from .errors import LabglassError
 from .taxonomy import Category, Taxonomy, default_taxonomy, load_taxonomy
+from .userfiles import read_json, read_json_text, read_yaml
 
 #: The label that marks a region to be ignored for every category.
 IGNORE_LABEL = "__ignore__"
@@ -61,14 +59,9 @@ def load_label_map(path: str | Path | None) -> dict[str, str | None]:
     if path is None:
         return {}
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LabglassError("label map file not found", path=p) from None
-    try:
-        doc = yaml.safe_load(text)  # YAML is a superset of JSON
-    except yaml.YAMLError as exc:
-        raise LabglassError(f"not valid YAML ({exc.__class__.__name__})", path=p) from None
+    if not p.exists():
+        raise LabglassError("label map file not found", path=p)
+    doc = read_yaml(p)  # YAML is a superset of JSON
     if isinstance(doc, dict) and isinstance(doc.get("map"), dict):
         doc = doc["map"]
     if not isinstance(doc, dict):
@@ -98,18 +91,13 @@ def load_categories(path: str | Path) -> Taxonomy:
     suffix = p.suffix.lower()
     if suffix in (".yaml", ".yml"):
         return load_taxonomy(p)
-    text = p.read_text(encoding="utf-8")
     if suffix == ".json":
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise LabglassError(
-                f"not valid JSON (line {exc.lineno}, column {exc.colno})", path=p
-            ) from None
+        doc = read_json(p)
         cats = doc.get("categories") if isinstance(doc, dict) else doc
         if not isinstance(cats, list) or not cats:
             raise LabglassError("expected a non-empty 'categories' list", path=p)
         return coco_categories(cats, p)[0]
+    text = read_json_text(p)
     names = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     kept = [n for n in names if n != IGNORE_LABEL and n not in BACKGROUND_LABELS]
     if not kept:

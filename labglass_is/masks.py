@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 from pycocotools import mask as mask_utils
 
+from . import limits
+
 RLE = dict  # {"size": [h, w], "counts": str}
 
 Polygon = np.ndarray  # (N, 2) float64, x, y
@@ -57,9 +59,145 @@ def _rle_bytes(rle: RLE) -> dict:
     return {"size": [int(rle["size"][0]), int(rle["size"][1])], "counts": counts}
 
 
+def rle_run_lengths(counts: str) -> np.ndarray:
+    """Decode COCO's compressed RLE string into run lengths (pycocotools ``rleFrString``).
+
+    Raises ValueError on characters outside the alphabet, a truncated last value, or a value
+    of more than 7 characters (35 bits: more than any run of a 65535 x 65535 image needs, and
+    the bound that keeps the running sums below overflow).
+    """
+    raw = np.frombuffer(counts.encode("ascii"), dtype=np.uint8).astype(np.int64) - 48
+    if raw.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if raw.min() < 0 or raw.max() > 63:
+        raise ValueError("character outside the RLE alphabet")
+    more = (raw & 0x20) != 0
+    if more[-1]:
+        raise ValueError("truncated last run")
+    ends = np.flatnonzero(~more)
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    lengths = ends - starts + 1
+    if lengths.max() > 7:
+        raise ValueError("run value too long")
+    within = np.arange(raw.size) - np.repeat(starts, lengths)
+    vals = np.add.reduceat((raw & 0x1F) << (5 * within), starts)
+    negative = (raw[ends] & 0x10) != 0
+    vals = np.where(negative, vals - (np.int64(1) << (5 * lengths)), vals)
+    # entries from index 3 on are deltas against the entry two before
+    out = vals.copy()
+    if out.size > 3:
+        odd = out[1::2]
+        out[1::2] = np.cumsum(odd)
+        even_tail = out[2::2]
+        out[2::2] = np.cumsum(even_tail)
+    return out
+
+
+def rle_counts_problem(counts: str, h: int, w: int) -> str | None:
+    """Why a compressed RLE string is not a valid ``h`` x ``w`` mask, or None when it is.
+
+    Checked on the run lengths alone, never by decoding the mask: pycocotools writes past its
+    buffer on runs that do not cover the image exactly.
+    """
+    try:
+        runs = rle_run_lengths(counts)
+    except (ValueError, UnicodeEncodeError) as exc:
+        return f"undecodable RLE counts ({exc})"
+    if runs.size and runs.min() < 0:
+        return "undecodable RLE counts (negative run length)"
+    total = int(runs.sum())
+    if total != h * w:
+        return f"RLE runs cover {total} pixels, the image has {h}x{w} = {h * w}"
+    return None
+
+
+def uncompressed_counts_problem(counts: list, h: int, w: int) -> str | None:
+    """Why an uncompressed RLE ``counts`` list is not a valid ``h`` x ``w`` mask, or None."""
+    if not all(type(c) is int for c in counts):  # bools, floats, strings, nested lists
+        return "uncompressed RLE counts must be a list of non-negative integers"
+    if any(c < 0 or c > h * w for c in counts):
+        return "uncompressed RLE counts must be non-negative and at most the pixel count"
+    total = sum(counts)
+    if total != h * w:
+        return (
+            f"uncompressed RLE counts do not cover the image: {total} pixels, "
+            f"the image has {h}x{w} = {h * w}"
+        )
+    return None
+
+
+def rle_problem(seg: dict, h: int, w: int) -> str | None:
+    """Why a COCO RLE dict is not a valid mask of an ``h`` x ``w`` image, or None when it is:
+    ``size`` must be ``[h, w]`` and ``counts`` a compressed string or a list of non-negative
+    integers whose runs add up to ``h * w`` (checked without decoding the mask)."""
+    size = seg.get("size")
+    if not (isinstance(size, list) and len(size) == 2 and all(type(v) is int for v in size)):
+        return "RLE 'size' must be [height, width] integers"
+    if size != [h, w]:
+        return f"RLE size {size} disagrees with image size [{h}, {w}]"
+    counts = seg.get("counts")
+    if isinstance(counts, str):
+        return rle_counts_problem(counts, h, w)
+    if isinstance(counts, list):
+        return uncompressed_counts_problem(counts, h, w)
+    return "RLE 'counts' must be a string or a list of integers"
+
+
+_FAR = 1e12
+
+
+def _clip_half(poly: Polygon, axis: int, bound: float, below: bool) -> Polygon:
+    """Sutherland-Hodgman against one half-plane (``x[axis] <= bound``, or ``>=``)."""
+    v = poly[:, axis]
+    inside = v <= bound if below else v >= bound
+    nxt = np.roll(poly, -1, axis=0)
+    nxt_inside = np.roll(inside, -1)
+    crossing = inside != nxt_inside
+    t = np.zeros(len(poly))
+    dv = nxt[:, axis] - v
+    np.divide(bound - v, dv, out=t, where=crossing)
+    cut = poly + t[:, None] * (nxt - poly)
+    cut[:, axis] = bound
+    # per edge: its start vertex if inside, then the crossing point if it crosses
+    both = np.stack([poly, cut], axis=1).reshape(-1, 2)
+    keep = np.stack([inside, crossing], axis=1).reshape(-1)
+    return both[keep]
+
+
+def clip_far_polygon(poly: Polygon, height: int, width: int) -> Polygon:
+    """``poly`` as it is when every vertex lies within :data:`~labglass_is.limits.
+    COORDINATE_MARGIN` image sizes of the image, else clipped to that frame.
+
+    The readers refuse such vertices; this is the net under every other caller (synthetic
+    projections, hand-built datasets): pycocotools allocates by the coordinate span, so a
+    vertex at 1e9 would exhaust memory. The frame holds the whole image with a wide border,
+    so the clipped polygon covers the same pixels up to pycocotools' 1/5-px rounding of the
+    new vertices (a pixel along a clipped edge may flip). Non-finite vertices raise ValueError.
+    """
+    mx, my = limits.COORDINATE_MARGIN * width, limits.COORDINATE_MARGIN * height
+    lo = poly.min(axis=0)
+    hi = poly.max(axis=0)
+    if lo[0] >= -mx and lo[1] >= -my and hi[0] <= width + mx and hi[1] <= height + my:
+        return poly
+    if not np.isfinite(poly).all():
+        raise ValueError("a polygon vertex is not finite")
+    # beyond 1e12 px the differences of coordinates would overflow; no real edge reaches that
+    poly = np.clip(poly, -_FAR, _FAR)
+    for axis, bound, below in ((0, -mx, False), (0, width + mx, True), (1, -my, False)):
+        poly = _clip_half(poly, axis, bound, below)
+        if len(poly) == 0:
+            return poly
+    return _clip_half(poly, 1, height + my, True)
+
+
 def polygons_to_rle(polygons: Sequence[Polygon], height: int, width: int) -> RLE:
-    """Rasterise one instance made of one or more polygon parts (union) into a compressed RLE."""
-    flat = [polygon_to_coco(p) for p in polygons if len(p) >= 3]
+    """Rasterise one instance made of one or more polygon parts (union) into a compressed RLE.
+
+    Parts reaching further than the coordinate margin outside the image are clipped first
+    (:func:`clip_far_polygon`), so that no vertex can make pycocotools allocate without bound.
+    """
+    parts = (clip_far_polygon(as_polygon(p), height, width) for p in polygons if len(p) >= 3)
+    flat = [polygon_to_coco(p) for p in parts if len(p) >= 3]
     if not flat:
         return mask_to_rle(np.zeros((height, width), dtype=np.uint8))
     # frPyObjects treats a 4-value list as a box; a triangle has 6 values so that never happens

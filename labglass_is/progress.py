@@ -30,7 +30,8 @@ class Progress:
     """Counts work done; shows it as a bar (terminal), timed lines (no terminal) or not at all.
 
     ``enabled=False`` shows nothing; ``terminal=None`` asks whether ``stream`` is one. Use as a
-    context manager, or iterate with :meth:`wrap`.
+    context manager, or iterate with :meth:`wrap`. ``silent_if_quick``: off a terminal, print
+    nothing for a job that ended before its first periodic line.
     """
 
     def __init__(
@@ -43,6 +44,7 @@ class Progress:
         terminal: bool | None = None,
         stream: IO[str] | None = None,
         every_s: float = LINE_EVERY_S,
+        silent_if_quick: bool = False,
     ) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.stream = stream if stream is not None else sys.stderr
@@ -54,6 +56,10 @@ class Progress:
         self._last_line = self._t0
         self._bar: Any = None
         self._closed = False
+        # for steps that are usually instant (reading a folder of files): no line at all off a
+        # terminal unless the job ran long enough to print a periodic one
+        self.silent_if_quick = silent_if_quick
+        self._lines = 0
         is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
         if enabled and (is_tty if terminal is None else terminal):
             from tqdm import tqdm
@@ -88,6 +94,7 @@ class Progress:
         parts.append(f"elapsed {_duration(elapsed)}")
         if self.note:
             parts.append(self.note)
+        self._lines += 1
         print(", ".join(parts), file=self.stream, flush=True)
 
     def close(self) -> None:
@@ -96,7 +103,7 @@ class Progress:
         self._closed = True
         if self._bar is not None:
             self._bar.close()
-        elif self.enabled:
+        elif self.enabled and not (self.silent_if_quick and self._lines == 0):
             self._line(time.perf_counter())
 
     def wrap(self, items: Iterable[T]) -> Iterator[T]:

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import write_json, write_text
+from .atomic import write_text
 from .dataset import Dataset, Image
 from .errors import LabglassError
 
@@ -483,6 +483,35 @@ def split_dataset(
     return SplitResult(splits, assignment, group_of, group_split, report)
 
 
+def _unspreadable_categories(
+    ds: Dataset,
+    names: Sequence[str],
+    r: np.ndarray,
+    group_by: str,
+    counts: np.ndarray,
+    cat_ids: list[int],
+    slender: np.ndarray,
+) -> list[str]:
+    """Categories found in fewer groups than there are splits: no split that keeps groups
+    whole can put them in every split, however it balances (slender ones named first, as the
+    metric that needs them most cannot be measured on a split without them)."""
+    n_splits = int((r > 0).sum())
+    out = []
+    order = sorted(range(len(cat_ids)), key=lambda k: (not slender[k], cat_ids[k]))
+    for k in order:
+        total = int(counts[:, k].sum())
+        n_groups = int((counts[:, k] > 0).sum())
+        if total and n_groups < n_splits:
+            name = ds.taxonomy.by_id(cat_ids[k]).name
+            tag = " (slender)" if slender[k] else ""
+            out.append(
+                f"{name}{tag}: all {total} instances are in {n_groups} {group_by} group(s), "
+                f"fewer than the {n_splits} splits; it cannot reach every split (add "
+                f"{group_by}s that contain it)"
+            )
+    return out
+
+
 def _make_report(
     ds: Dataset,
     names: Sequence[str],
@@ -536,6 +565,7 @@ def _make_report(
     for s, n in enumerate(names):
         if r[s] > 0 and img_split[s] == 0:
             warnings.append(f"split {n} is empty: only {len(assign)} group(s) to distribute")
+    warnings += _unspreadable_categories(ds, names, r, group_by, counts, cat_ids, slender)
     n_img = max(int(images.sum()), 1)
     return SplitReport(
         ratios={n: round(float(r[s]), 6) for s, n in enumerate(names)},
@@ -560,16 +590,20 @@ def _make_report(
 # --------------------------------------------------------------------------- leak audit
 
 
-def _image_hash(path: Path, record: str) -> int:
+def _image_hash(root: Path, file_name: str, record: str) -> int:
     import cv2
 
     from . import imagehash
+    from .io.image_files import read_image_cv2, resolve_image_path
 
+    # inside the root (unless the command allows otherwise), an image, within the size limits:
+    # checked before OpenCV allocates anything for it
+    path = resolve_image_path(root, file_name, record=record)
     if not path.is_file():
         raise LabglassError(
             "image not found (pass --images with the image root)", path=path, record=record
         )
-    gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    gray = read_image_cv2(path, cv2.IMREAD_GRAYSCALE, record=record)
     if gray is None:
         raise LabglassError("not a readable image", path=path, record=record)
     return imagehash.phash(imagehash.analysis_image(gray))
@@ -591,7 +625,7 @@ def cluster_from_images(
         return 0
     root = Path(images_root)
     hashes = np.array(
-        [_image_hash(root / im.file_name, f"image {im.id} ({im.file_name})") for im in todo],
+        [_image_hash(root, im.file_name, f"image {im.id} ({im.file_name})") for im in todo],
         dtype=np.uint64,
     )
     known = [
@@ -673,7 +707,7 @@ def _hash_leaks(splits: dict[str, Dataset], root: Path, threshold: int) -> list[
     for name in names:
         hashes[name] = np.array(
             [
-                _image_hash(root / img.file_name, f"split {name}, file_name {img.file_name}")
+                _image_hash(root, img.file_name, f"split {name}, file_name {img.file_name}")
                 for img in splits[name].images
             ],
             dtype=np.uint64,
@@ -756,15 +790,39 @@ def split_report_markdown(report: SplitReport) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_split(result: SplitResult, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``<split>.json`` COCO files, ``split_report.json`` and ``split_report.md``."""
-    from .io.coco import write_coco
+def write_split(
+    result: SplitResult, out_dir: str | Path, *, overwrite: bool = False
+) -> dict[str, Path]:
+    """Write ``<split>.json`` COCO files, ``split_report.json`` and ``split_report.md``.
+
+    Every file is serialised before the first is written, and the folder is built beside
+    ``out_dir`` and renamed into place: a value JSON cannot hold, a full disk or a kill leaves
+    no split half-written. A non-empty ``out_dir`` is refused unless ``overwrite`` (replaced
+    whole)."""
+    import json
+
+    from .atomic import atomic_dir, check_folder_target
+    from .io.coco import dataset_to_coco
 
     out = Path(out_dir)
-    paths = {name: write_coco(sub, out / f"{name}.json") for name, sub in result.splits.items()}
-    paths["report_json"] = write_json(out / "split_report.json", result.report.to_dict())
-    paths["report_md"] = write_text(out / "split_report.md", split_report_markdown(result.report))
-    return paths
+    check_folder_target(out, overwrite=overwrite)
+    texts: dict[str, tuple[str, str]] = {}
+    parts: dict[str, Any] = {**result.splits, "report_json": result.report}
+    for key, part in parts.items():
+        name = "split_report.json" if key == "report_json" else f"{key}.json"
+        try:
+            doc = part.to_dict() if key == "report_json" else dataset_to_coco(part)
+            # as write_coco and write_json would write them, byte for byte
+            indent = 2 if key == "report_json" else None
+            text = json.dumps(doc, indent=indent, ensure_ascii=False, allow_nan=False)
+        except ValueError as exc:  # NaN or infinity: not JSON; nothing is written yet
+            raise LabglassError(f"cannot write {name}: {exc}", path=out) from None
+        texts[key] = (name, text + "\n")
+    texts["report_md"] = ("split_report.md", split_report_markdown(result.report))
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        for name, text in texts.values():
+            write_text(tmp / name, text)
+    return {key: out / name for key, (name, _) in texts.items()}
 
 
 def read_splits(split_dir: str | Path) -> dict[str, Dataset]:
@@ -852,6 +910,7 @@ def split_and_audit(
     audit: bool = True,
     manifest: str | Path | None = None,
     cluster_hamming: int = CLUSTER_HAMMING,
+    overwrite: bool = False,
 ) -> SplitRun:
     """Split ``ds``, audit the splits for leaks, and write split files with the audit in the
     report. ``images`` is the image root (else ``default_images`` when the images are there;
@@ -902,7 +961,7 @@ def split_and_audit(
         }
         if note:
             warnings.append(note)
-    paths = write_split(result, out_dir)
+    paths = write_split(result, out_dir, overwrite=overwrite)
     return SplitRun(
         result=result, leaks=leaks, paths=paths, warnings=warnings, audited=audit, notes=notes
     )

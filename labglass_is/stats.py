@@ -427,13 +427,23 @@ def write_dataset_card(
     out_dir: str | Path,
     *,
     title: str = "Dataset card",
+    overwrite: bool = False,
 ) -> Path:
     """Write ``dataset_card.md``, ``dataset_stats.json`` and ``plots/*.png`` into ``out_dir``;
-    returns the card's path. Pass ``{split: dataset}`` to get the split-balance section."""
+    returns the card's path. Pass ``{split: dataset}`` to get the split-balance section.
+
+    The folder is built beside ``out_dir`` and renamed into place when complete (no plots
+    without a card after a full disk or a kill); a non-empty ``out_dir`` is refused unless
+    ``overwrite``, which replaces it whole."""
+    from .atomic import atomic_dir, check_folder_target
+
     out = Path(out_dir)
+    check_folder_target(out, overwrite=overwrite)
     stats = compute_stats(ds_or_splits)
-    plots = _plots(stats, out / PLOTS_DIR)
-    measures = stats.pop("_measures")
-    del measures
-    write_json(out / STATS_NAME, stats)
-    return write_text(out / CARD_NAME, card_markdown(stats, plots, title))
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        plots = _plots(stats, tmp / PLOTS_DIR)
+        measures = stats.pop("_measures")
+        del measures
+        write_json(tmp / STATS_NAME, stats)
+        write_text(tmp / CARD_NAME, card_markdown(stats, plots, title))
+    return out / CARD_NAME

@@ -6,9 +6,8 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from .errors import LabglassError
+from .userfiles import read_yaml
 
 _PACKAGED = Path(__file__).parent / "data" / "categories.yaml"
 
@@ -117,12 +116,9 @@ def _triple(value, path: Path, name: str, key: str) -> tuple[float, float, float
 def load_taxonomy(path: str | Path | None = None) -> Taxonomy:
     """Load a categories YAML (``categories: [{id, name, slender, size, safety_box}, ...]``)."""
     p = Path(path) if path is not None else _PACKAGED
-    try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise LabglassError("categories file not found", path=p) from None
-    except yaml.YAMLError as exc:
-        raise LabglassError(f"not valid YAML ({exc.__class__.__name__})", path=p) from None
+    if not p.exists():
+        raise LabglassError("categories file not found", path=p)
+    doc = read_yaml(p)
     entries = doc.get("categories") if isinstance(doc, dict) else None
     if not isinstance(entries, list) or not entries:
         raise LabglassError("expected a non-empty 'categories' list", path=p)

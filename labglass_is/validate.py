@@ -22,6 +22,14 @@ Checks (code -> severity):
 * ``empty_image`` (warning): no instance at all (allowed, but often a forgotten frame).
 * ``overlap`` (warning): two instances of one image with mask IoU above the threshold (the
   same object annotated twice, or a part drawn as its own instance).
+* ``invalid_coordinates`` / ``coordinates_out_of_bounds`` (error): a COCO polygon with a
+  value that is not a finite number, or a vertex more than ``limits.COORDINATE_MARGIN`` image
+  sizes outside the image; ``invalid_rle`` (error): RLE counts that are not a valid compressed
+  string or list of non-negative integers covering exactly ``height * width`` pixels;
+  ``invalid_flag`` (error): ``iscrowd`` / ``ignore`` other than 0/1; ``negative_area``,
+  ``invalid_number``, ``invalid_bbox``, ``invalid_segmentation`` (error). Each such annotation
+  is left out of the other checks, which go on (COCO; other formats stop at the first, as
+  ``unreadable_annotations``).
 * ``unreadable_annotations`` (error): the file could not be read at all (the reader's message).
 
 Errors make ``labglass validate`` exit 1; warnings alone exit 0.
@@ -29,7 +37,6 @@ Errors make ``labglass validate`` exit 1; warnings alone exit 0.
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -37,13 +44,13 @@ from typing import Any
 
 import numpy as np
 from pycocotools import mask as mask_utils
-from tqdm import tqdm
 
 from . import masks
 from .dataset import Dataset, Image, Instance
 from .errors import LabglassError
-from .io._common import image_source, probe_image, read_json
+from .io._common import RecordError, image_source, probe_image, read_json
 from .label_map import apply_categories
+from .progress import Progress
 
 ERROR = "error"
 WARNING = "warning"
@@ -80,29 +87,55 @@ def is_collinear(poly: np.ndarray) -> bool:
     return bool(sv[1] <= 1e-9 * max(1.0, sv[0]))
 
 
+#: Candidate edge pairs tested at once: bounds memory on a polygon whose edges all overlap.
+_CROSS_BLOCK = 1 << 20
+
+
+def _orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
+        r[..., 0] - p[..., 0]
+    )
+
+
 def _segments_cross(poly: np.ndarray) -> int:
-    """Number of properly crossing pairs of non-adjacent edges of a closed polygon."""
+    """Number of properly crossing pairs of non-adjacent edges of a closed polygon.
+
+    Only pairs whose x ranges overlap can cross: edges sorted by their left end, each is tested
+    against the edges that start before its right end (a sweep), not against all n (traced
+    contours have thousands of vertices, and all pairs made this O(n^2)). The test itself is
+    the exact orientation test on the same values, so the count is unchanged.
+    """
     n = len(poly)
     if n < 4:
         return 0
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-
-    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
-            r[..., 0] - p[..., 0]
+    a = np.asarray(poly, dtype=np.float64)
+    b = np.roll(a, -1, axis=0)
+    x_lo, x_hi = np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0])
+    y_lo, y_hi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+    order = np.argsort(x_lo, kind="stable")
+    ends = np.searchsorted(x_lo[order], x_hi[order], side="right")
+    per_edge = np.maximum(ends - np.arange(1, n + 1), 0)  # later edges in the sweep window
+    total = 0
+    first = 0
+    while first < n:
+        cum = np.cumsum(per_edge[first:])
+        last = first + max(1, int(np.searchsorted(cum, _CROSS_BLOCK, side="right")))
+        k = per_edge[first:last]
+        p = np.repeat(np.arange(first, last), k)
+        # q runs p+1 .. ends[p]-1 for each p
+        offsets = np.arange(p.size) - np.repeat(np.cumsum(k) - k, k)
+        q = p + 1 + offsets
+        i, j = order[p], order[q]
+        keep = (np.abs(i - j) > 1) & (np.abs(i - j) != n - 1)  # adjacent edges share a vertex
+        keep &= (y_lo[i] <= y_hi[j]) & (y_lo[j] <= y_hi[i])
+        i, j = np.minimum(i[keep], j[keep]), np.maximum(i[keep], j[keep])
+        A, B, C, D = a[i], b[i], a[j], b[j]
+        cross = (_orient(A, B, C) * _orient(A, B, D) < 0) & (
+            _orient(C, D, A) * _orient(C, D, B) < 0
         )
-
-    A, B = a[:, None, :], b[:, None, :]
-    C, D = a[None, :, :], b[None, :, :]
-    d1 = orient(A, B, C)
-    d2 = orient(A, B, D)
-    d3 = orient(C, D, A)
-    d4 = orient(C, D, B)
-    cross = (d1 * d2 < 0) & (d3 * d4 < 0)
-    i, j = np.triu_indices(n, k=2)
-    keep = ~((i == 0) & (j == n - 1))  # the closing edge is adjacent to the first
-    return int(np.count_nonzero(cross[i[keep], j[keep]]))
+        total += int(np.count_nonzero(cross))
+        first = last
+    return total
 
 
 def _polygon_findings(img: Image, inst: Instance, where: dict[str, Any], rec: str) -> list[Finding]:
@@ -270,8 +303,8 @@ def validate_dataset(
     seen_ann: dict[int, int] = {}
     unchecked = 0
     per_image_files = source is not None and Path(source).is_dir()
-    for img in tqdm(
-        ds.images, desc="validate", unit="img", disable=not sys.stderr.isatty(), leave=False
+    for img in Progress(len(ds.images), "validate", unit="img", silent_if_quick=True).wrap(
+        ds.images
     ):
         img_file = file
         if per_image_files and img.provenance.source_file:
@@ -419,6 +452,8 @@ def _coco_duplicates(path: Path, doc: Any) -> tuple[Any, list[Finding]]:
         kept = []
         for k, e in enumerate(entries):
             eid = e.get("id") if isinstance(e, dict) else None
+            if not isinstance(eid, (int, float, str)):
+                eid = None  # not an id at all: the reader names it
             if eid is not None and eid in seen:
                 findings.append(
                     Finding(
@@ -457,10 +492,12 @@ def validate_path(
         pre: list[Finding] = []
         if name == "coco":
             # read leniently, so duplicate ids and short polygons become findings, not a stop
-            doc, pre = _coco_duplicates(path, read_json(path))
+            doc, pre = _coco_duplicates(path, read_json(path, expect=dict))
             notes: Counter = Counter()
-            ds = dataset_from_coco(doc, path, strict=False, notes=notes)
+            problems: list[RecordError] = []
+            ds = dataset_from_coco(doc, path, strict=False, notes=notes, problems=problems)
             pre.extend(_category_findings(path, notes))
+            pre.extend(_record_findings(problems))
         else:
             # the readers that look at image files need the folder (VIA for sizes)
             opts: ReadOptions | None = None
@@ -479,6 +516,13 @@ def validate_path(
         ds, images, overlap_threshold=overlap_threshold, check_pixels=check_pixels, source=path
     )
     return ds, pre + found
+
+
+def _record_findings(problems: list[RecordError]) -> list[Finding]:
+    """Annotations the lenient read left out for a bad value, as errors with the value's code
+    (``invalid_coordinates``, ``coordinates_out_of_bounds``, ``invalid_rle``, ``invalid_flag``,
+    ``negative_area``, ...)."""
+    return [Finding(ERROR, p.path, p.record, p.code, p.message) for p in problems]
 
 
 def _category_findings(path: Path, notes: Counter) -> list[Finding]:

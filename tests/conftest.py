@@ -15,6 +15,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+# pymeshlab ships its own Qt 5 libraries; once labelme's PyQt5 has loaded the system's (the
+# real-client tests open our LabelMe output with labelme), loading pymeshlab's libQt5Xml fails
+# with an undefined private symbol. Loaded first, both work in one process.
+try:
+    import pymeshlab  # noqa: F401
+except ImportError:  # an install without the synthetic-scene extras
+    pass
+
 
 def fixture_path(*parts: str) -> Path:
     """Path into ../shared/fixtures; skips the test with a clear reason if the folder is absent."""

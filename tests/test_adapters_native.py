@@ -172,7 +172,7 @@ def test_yolact_dry_run_checks_checkout_config_and_dcn(tmp_path):
 
 @pytest.mark.skipif(importlib.util.find_spec("mmdet") is not None, reason="mmdet installed")
 def test_solo_missing_framework_is_one_line_with_install_command(tmp_path, run_cli):
-    with pytest.raises(MissingDependencyError, match="mim install"):
+    with pytest.raises(MissingDependencyError, match=r"labglass_is\[baselines\]"):
         load_adapter("solo", weights=tmp_path / "w.pth")
     code, out, err = run_cli(
         "bench",
@@ -186,7 +186,7 @@ def test_solo_missing_framework_is_one_line_with_install_command(tmp_path, run_c
         "--out",
         tmp_path / "r.json",
     )
-    assert code == 1 and len(err.strip().splitlines()) == 1 and "mim install" in err
+    assert code == 1 and len(err.strip().splitlines()) == 1 and "[baselines]" in err
     code, out, _ = run_cli("bench", "run", "--config", "baselines/solo.yaml", "--dry-run")
     assert code == 1
     assert "[FAIL] python module mmdet" in out and "[FAIL] MMDetection model config" in out

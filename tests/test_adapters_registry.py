@@ -19,6 +19,7 @@ EXPECTED = {
     "yolact",
     "yolact++",
     "pointrend",
+    "maskrcnn",
     "coco-results",
 }
 
@@ -67,8 +68,8 @@ def test_bad_baseline_configs_are_named(tmp_path):
     p.write_text("name: x\nadapter: ultralytics\nweigths: a.pt\n")
     with pytest.raises(LabglassError, match=r"b\.yaml: unknown key\(s\) \['weigths'\]"):
         load_baseline_config(p)
-    p.write_text("name: x\nadapter: maskrcnn\n")
-    with pytest.raises(LabglassError, match="adapter: unknown adapter 'maskrcnn'"):
+    p.write_text("name: x\nadapter: detr\n")
+    with pytest.raises(LabglassError, match="adapter: unknown adapter 'detr'"):
         load_baseline_config(p)
     p.write_text("name: [\n")
     with pytest.raises(LabglassError, match="not valid YAML"):

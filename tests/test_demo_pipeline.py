@@ -93,8 +93,8 @@ def _fake_stages(monkeypatch, train_problems):
         demo,
         "STAGES",
         (
-            demo.Stage("train", "train", train),
-            demo.Stage("benchmark", "bench", bench, ("weights",)),
+            demo.Stage("train", "train", "train", train),
+            demo.Stage("bench", "benchmark", "bench", bench, ("weights",)),
         ),
     )
 

@@ -131,3 +131,30 @@ def test_write_split_report_records_audit(clean: tuple[Path, Dataset], tmp_path:
     assert {"train", "val", "test", "report_json", "report_md"} <= set(paths)
     rep = json.loads(paths["report_json"].read_text())
     assert sum(rep["images"].values()) == len(ds.images)
+
+
+def test_a_category_in_fewer_groups_than_splits_is_named():
+    """A slender class found in one scene cannot be spread over three splits that keep scenes
+    whole: the report says so instead of claiming balance."""
+    tax = default_taxonomy()
+    beaker, dropper = tax.by_name("beaker").id, tax.by_name("dropper").id
+    square = [np.array([[1.0, 1.0], [8.0, 1.0], [8.0, 8.0], [1.0, 8.0]])]
+    images = []
+    for k in range(12):
+        cats = [beaker] + ([dropper] if k < 3 else [])  # droppers only in scene 0
+        images.append(
+            Image(
+                id=k + 1,
+                file_name=f"f{k}.png",
+                width=10,
+                height=10,
+                instances=[Instance(category_id=c, polygons=square) for c in cats],
+                provenance=Provenance(scene_id=f"s{k // 3}"),
+            )
+        )
+    res = split_dataset(Dataset(images=images, taxonomy=tax), (0.5, 0.25, 0.25), group_by="scene")
+    warnings = res.report.warnings
+    assert any(
+        w.startswith("dropper (slender): all 3 instances are in 1 scene group") for w in warnings
+    ), warnings
+    assert not any(w.startswith("beaker") for w in warnings)

@@ -1,6 +1,13 @@
-"""PointRend through detectron2's ``projects/PointRend`` (``DefaultPredictor``).
+"""PointRend: through MMDetection 3.3 by default, or detectron2 for a detectron2 ``.yaml`` config.
 
-detectron2 is not on PyPI; it is built from source against the user's torch. The adapter follows
+MMDetection (``mmdet/.mim/configs/point_rend``): :class:`MMDetPointRendAdapter`, the real
+framework on ``mmcv-lite``; PointRend's two compiled ops, ``nms`` and RoIAlign, come from
+torchvision through :mod:`labglass_is.adapters.mmcv_ops_shim`, its point sampling is plain torch.
+The model comes from a checkpoint of ``labglass bench train --adapter pointrend`` (which records
+its config) or a checkpoint plus an mmdet config.
+
+detectron2 (:class:`PointRendAdapter`, chosen when the model config is a ``.yaml``) is not on
+PyPI; it is built from source against the user's torch. That path follows
 ``projects/PointRend/train_net.py``'s config setup: ``get_cfg()``, ``add_pointrend_config(cfg)``,
 ``merge_from_file(config)``, ``MODEL.WEIGHTS``; ``DefaultPredictor`` takes BGR frames and returns
 ``{"instances": Instances}`` with masks pasted at the input size.
@@ -30,6 +37,7 @@ from .base import (
     settings_with_defaults,
     sha256_file,
 )
+from .mmdet_adapter import MMDetAdapter, mmdet_dry_run
 from .native import from_detectron2
 from .profiling import count_params
 
@@ -41,7 +49,20 @@ INSTALL = (
 DEFAULTS: dict[str, Any] = {"device": "cpu", "score_thresh": 0.05, "label_map": None}
 
 
+class MMDetPointRendAdapter(MMDetAdapter):
+    name = "pointrend"
+    model_family = "PointRend"
+    expected_types = ("PointRend",)
+
+
+def uses_detectron2(config: str | Path | None) -> bool:
+    """A detectron2 config is a ``.yaml``; mmdet's are ``.py`` (or none: recorded in ours)."""
+    return config is not None and Path(config).suffix.lower() in (".yaml", ".yml")
+
+
 class PointRendAdapter:
+    """detectron2's PointRend (``DefaultPredictor``) for a detectron2 ``.yaml`` config."""
+
     name = "pointrend"
 
     def __init__(
@@ -100,6 +121,8 @@ class PointRendAdapter:
 def dry_run(
     config: str | Path | None, weights: str | Path | None, settings: Mapping[str, Any] | None
 ) -> list[DryRunCheck]:
+    if not uses_detectron2(config):
+        return mmdet_dry_run(config, weights, settings, family_words=("PointRend", "point_rend"))
     checks = [
         check_module("detectron2", INSTALL),
         check_file(config, "PointRend config"),

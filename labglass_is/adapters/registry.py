@@ -42,6 +42,12 @@ class AdapterSpec:
 
 
 _ULTRA = 'pip install "labglass_is[ultralytics]"'
+# mmengine and mmcv-lite declare opencv-python, which would sit beside the headless OpenCV this
+# project uses: they go in without their dependencies, which the extra lists instead
+_MMDET = (
+    'pip install --no-deps "mmengine==0.10.7" "mmcv-lite==2.1.0" && '
+    'pip install "labglass_is[baselines]"'
+)
 ADAPTERS: dict[str, AdapterSpec] = {
     s.name: s
     for s in (
@@ -75,22 +81,21 @@ ADAPTERS: dict[str, AdapterSpec] = {
         AdapterSpec(
             "solo",
             "SOLO / SOLOv2",
-            "mmdet 3.x",
-            ("mmdet", "mmcv"),
-            'pip install -U openmim && mim install "mmcv>=2.0.0rc4,<2.2.0" "mmdet==3.3.0"',
+            "mmdet 3.3 on mmcv-lite",
+            ("mmdet", "mmengine", "mmcv"),
+            _MMDET,
             "mmdet.structures.DetDataSample.pred_instances (or 2.x (bbox, segm) lists)",
-            "MMDetection's SOLO/SOLOv2 from a config .py and a checkpoint",
-            needs_model_config=True,
+            "MMDetection's SOLO/SOLOv2 from a labglass bench train checkpoint (or + a config)",
         ),
         AdapterSpec(
             "yolact",
             "YOLACT",
-            "dbolya/yolact checkout",
+            "mmdet 3.3 on mmcv-lite (or a dbolya/yolact checkout)",
             (),
-            "git clone https://github.com/dbolya/yolact  (then settings.checkout=<path>)",
-            "layers.output_utils.postprocess -> [classes, scores, boxes, masks]",
-            "upstream YOLACT from a checkout path",
-            external="a dbolya/yolact checkout passed as settings.checkout",
+            _MMDET + "  (or settings.checkout=<a dbolya/yolact clone> for the upstream code)",
+            "mmdet DetDataSample.pred_instances (upstream: postprocess -> [classes, scores, "
+            "boxes, masks])",
+            "MMDetection's YOLACT from a labglass bench train checkpoint; upstream with checkout",
         ),
         AdapterSpec(
             "yolact++",
@@ -106,12 +111,21 @@ ADAPTERS: dict[str, AdapterSpec] = {
         AdapterSpec(
             "pointrend",
             "PointRend (Mask R-CNN + point head)",
-            "detectron2 projects/PointRend",
-            ("detectron2",),
-            "pip install 'git+https://github.com/facebookresearch/detectron2.git'",
-            "detectron2 Instances (pred_masks, pred_boxes, scores, pred_classes)",
-            "detectron2's PointRend from a config .yaml and a checkpoint",
-            needs_model_config=True,
+            "mmdet 3.3 on mmcv-lite (or detectron2 for a .yaml config)",
+            ("mmdet", "mmengine", "mmcv"),
+            _MMDET,
+            "mmdet DetDataSample.pred_instances (detectron2: Instances pred_masks, ...)",
+            "MMDetection's PointRend from a labglass bench train checkpoint; detectron2's "
+            "for a projects/PointRend .yaml config",
+        ),
+        AdapterSpec(
+            "maskrcnn",
+            "Mask R-CNN R50-FPN",
+            "torchvision",
+            ("torchvision",),
+            'pip install "torchvision==0.29.1"',
+            "torchvision detection output dict (boxes, labels, scores, masks N x 1 x H x W)",
+            "torchvision's maskrcnn_resnet50_fpn from a labglass bench train checkpoint",
         ),
         AdapterSpec(
             "coco-results",
@@ -208,14 +222,26 @@ def load_adapter(
 
         return MMDetSOLOAdapter(w, config=mcfg, **common)
     if spec.name in ("yolact", "yolact++"):
-        from .yolact import YolactAdapter, YolactPlusPlusAdapter
+        from .yolact import (
+            MMDetYolactAdapter,
+            YolactAdapter,
+            YolactPlusPlusAdapter,
+            uses_checkout,
+        )
 
+        if spec.name == "yolact" and not uses_checkout(s):
+            return MMDetYolactAdapter(w, config=mcfg, **common)
         cls = YolactPlusPlusAdapter if spec.name == "yolact++" else YolactAdapter
         return cls(w, **common)
     if spec.name == "pointrend":
-        from .pointrend import PointRendAdapter
+        from .pointrend import MMDetPointRendAdapter, PointRendAdapter, uses_detectron2
 
-        return PointRendAdapter(w, config=mcfg, **common)
+        cls = PointRendAdapter if uses_detectron2(mcfg) else MMDetPointRendAdapter
+        return cls(w, config=mcfg, **common)
+    if spec.name == "maskrcnn":
+        from .maskrcnn import TorchvisionMaskRCNNAdapter
+
+        return TorchvisionMaskRCNNAdapter(w, **common)
     from .coco_results import CocoResultsAdapter
 
     return CocoResultsAdapter(w)
@@ -251,11 +277,15 @@ def dry_run(
     elif spec.name in ("yolact", "yolact++"):
         from .yolact import dry_run as dr
 
-        checks += dr(w, s, plus_plus=spec.name == "yolact++")
+        checks += dr(w, s, plus_plus=spec.name == "yolact++", config=mcfg)
     elif spec.name == "pointrend":
         from .pointrend import dry_run as dr
 
         checks += dr(mcfg, w, s)
+    elif spec.name == "maskrcnn":
+        from .maskrcnn import dry_run as dr
+
+        checks += dr(w, s)
     elif spec.name == "edge-yolo":
         from .edge_yolo import dry_run as dr
 

@@ -1,9 +1,15 @@
-"""YOLACT and YOLACT++ from the user's checkout of the upstream code (``dbolya/yolact``).
+"""YOLACT through MMDetection 3.3, and YOLACT / YOLACT++ from a checkout of ``dbolya/yolact``.
 
-YOLACT is not a package: the user clones it (and for YOLACT++ builds its DCNv2 extension) and
-passes the checkout path in ``settings.checkout``. Inference follows the upstream ``eval.py``:
-``set_cfg(config)``, ``Yolact().load_weights(w)``, ``FastBaseTransform`` on the BGR frame,
-``net(batch)``, then ``layers.output_utils.postprocess(preds, w, h, crop_masks=True)``, whose
+Without ``settings.checkout``, ``yolact`` is :class:`MMDetYolactAdapter`: MMDetection's YOLACT
+(``mmdet/.mim/configs/yolact``), the real framework on ``mmcv-lite`` (YOLACT calls no compiled
+op), from a checkpoint of ``labglass bench train --adapter yolact`` (which records its config) or
+a checkpoint plus an mmdet config. YOLACT++ needs DCNv2 (deformable convs), which neither
+mmcv-lite nor the stand-in ops provide, so ``yolact++`` is the upstream checkout only.
+
+The upstream code is not a package: the user clones it (and for YOLACT++ builds its DCNv2
+extension) and passes the checkout path in ``settings.checkout``. Inference follows the upstream
+``eval.py``: ``set_cfg(config)``, ``Yolact().load_weights(w)``, ``FastBaseTransform`` on the BGR
+frame, ``net(batch)``, then ``layers.output_utils.postprocess(preds, w, h, crop_masks=True)``, whose
 ``[classes, scores, boxes, masks]`` output :func:`~labglass_is.adapters.native.from_yolact`
 converts.
 """
@@ -31,6 +37,7 @@ from .base import (
     settings_with_defaults,
     sha256_file,
 )
+from .mmdet_adapter import MMDetAdapter, mmdet_dry_run
 from .native import from_yolact
 from .profiling import count_params
 
@@ -65,7 +72,20 @@ def _checkout(settings: Mapping[str, Any], source: str) -> Path:
     return path
 
 
+class MMDetYolactAdapter(MMDetAdapter):
+    name = "yolact"
+    model_family = "YOLACT"
+    expected_types = ("YOLACT",)
+
+
+def uses_checkout(settings: Mapping[str, Any] | None) -> bool:
+    """The upstream code is used exactly when a checkout is given."""
+    return bool((settings or {}).get("checkout"))
+
+
 class YolactAdapter:
+    """Upstream YOLACT from ``settings.checkout``."""
+
     name = "yolact"
     plus_plus = False
 
@@ -176,8 +196,14 @@ def _git_head(checkout: Path) -> str | None:
 
 
 def dry_run(
-    weights: str | Path | None, settings: Mapping[str, Any] | None, *, plus_plus: bool
+    weights: str | Path | None,
+    settings: Mapping[str, Any] | None,
+    *,
+    plus_plus: bool,
+    config: str | Path | None = None,
 ) -> list[DryRunCheck]:
+    if not plus_plus and not uses_checkout(settings):
+        return mmdet_dry_run(config, weights, settings, family_words=("YOLACT",))
     s = dict(settings or {})
     checks: list[DryRunCheck] = []
     try:

@@ -13,7 +13,6 @@ import json
 import os
 import shlex
 import shutil
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -115,8 +114,10 @@ def images_digest(ds: Dataset, images: Path | None) -> str | None:
 def read_image(images: Path, img: Any, gt: Path) -> np.ndarray:
     import cv2
 
+    from ..io.image_files import read_image_cv2
+
     path = images / img.file_name
-    arr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    arr = read_image_cv2(path, cv2.IMREAD_COLOR, record=f"image {img.id}")
     if arr is None:
         raise LabglassError("cannot decode image", path=path, record=f"image {img.id}")
     if arr.shape[:2] != (img.height, img.width):
@@ -173,7 +174,7 @@ def predict_split(
     progress: bool | None = None,
 ) -> tuple[list[dict[str, Any]], int]:
     """COCO results for every GT image (in GT order) and how many images were resumed."""
-    from tqdm import tqdm
+    from ..progress import Progress
 
     if not resume and partial.exists():
         partial.unlink()
@@ -184,15 +185,14 @@ def predict_split(
     with partial.open(mode, encoding="utf-8") as fh:
         if mode == "w":
             fh.write(json.dumps({"header": dict(header)}) + "\n")
-        bar = tqdm(
-            todo,
-            desc="predict",
+        # a bar on a terminal, timed lines elsewhere (a busy machine's log must show it moving)
+        bar = Progress(
+            len(todo),
+            f"predict ({len(done)} of {len(ds.images)} resumed)" if done else "predict",
             unit="img",
-            initial=len(done),
-            total=len(ds.images),
-            disable=(not sys.stderr.isatty()) if progress is None else not progress,
+            enabled=True if progress is None else progress,
         )
-        for img in bar:
+        for img in bar.wrap(todo):
             # precomputed predictions need only the image's size, not its pixels
             arr = (
                 read_image(images, img, gt)
@@ -228,6 +228,7 @@ def time_adapter(
     repeats: int,
     n_images: int,
     conf: float | None = None,
+    progress: bool | None = None,
 ) -> dict[str, Any]:
     """Model-only and end-to-end latency (decode from the file's bytes included end to end).
 
@@ -241,7 +242,15 @@ def time_adapter(
     if conf is not None and callable(hook):
         prev = hook(conf)
     try:
-        out = _time_adapter(adapter, ds, images, warmup=warmup, repeats=repeats, n_images=n_images)
+        out = _time_adapter(
+            adapter,
+            ds,
+            images,
+            warmup=warmup,
+            repeats=repeats,
+            n_images=n_images,
+            progress=progress,
+        )
     finally:
         if prev is not None:
             hook(prev)  # type: ignore[misc]
@@ -262,27 +271,45 @@ def _time_adapter(
     warmup: int,
     repeats: int,
     n_images: int,
+    progress: bool | None = None,
 ) -> dict[str, Any]:
     import cv2
 
+    from ..io.image_files import probe_image_bytes
     from ..metrics import measure_latency
+    from ..progress import Progress
 
     sample = ds.images[: max(1, n_images)]
     blobs = [
         (img.id, np.frombuffer((images / img.file_name).read_bytes(), np.uint8)) for img in sample
     ]
+    for (image_id, blob), img in zip(blobs, sample):
+        # checked once, outside the timed decode: an image within the size limits
+        probe_image_bytes(blob.tobytes(), path=images / img.file_name, record=f"image {image_id}")
 
     def end_to_end(item: tuple[int, np.ndarray]) -> Any:
         image_id, blob = item
         arr = cv2.imdecode(blob, cv2.IMREAD_COLOR)
         return adapter.predict([arr], [image_id])
 
-    e2e = measure_latency(end_to_end, warmup=warmup, repeats=repeats, inputs=blobs)
+    # every call shown: on a loaded machine 2 x (warm-up + repeats) forward passes take minutes
+    bar = Progress(
+        2 * (warmup + repeats),
+        f"timing {adapter.name}",
+        unit="call",
+        enabled=True if progress is None else progress,
+    )
+    e2e = measure_latency(
+        end_to_end, warmup=warmup, repeats=repeats, inputs=blobs, on_call=bar.update
+    )
     n_det = [len(end_to_end(b)[0]) for b in blobs]
     closures = [adapter.forward_only(cv2.imdecode(b, cv2.IMREAD_COLOR)) for _, b in blobs]
     model = None
     if all(c is not None for c in closures):
-        model = measure_latency(lambda c: c(), warmup=warmup, repeats=repeats, inputs=closures)
+        model = measure_latency(
+            lambda c: c(), warmup=warmup, repeats=repeats, inputs=closures, on_call=bar.update
+        )
+    bar.close()
 
     def stats(t: Any) -> dict[str, Any] | None:
         if t is None:
@@ -462,6 +489,7 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
             repeats=run.repeats,
             n_images=run.timing_images,
             conf=run.timing_conf,
+            progress=run.progress,
         )
     elif is_precomputed:
         timing["note"] = "precomputed predictions: latency not measurable here"

@@ -1,12 +1,15 @@
-"""``labglass bench list | run | ablation``: adapters, the benchmark runner, the ablation."""
+"""``labglass bench list | run | ablation | train``: adapters, runner, ablation, training."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import sys
 from pathlib import Path
 
-from ._output import add_output_flags, save_report
+from ..threads import add_threads_flag, plan_threads
+from ._output import add_output_flags, refuse_overwriting_inputs, save_report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,7 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="0.25",
         help="confidence for end-to-end timing (deployment; default 0.25); 'none': as scored",
     )
-    r.add_argument("--threads", type=int, help="torch threads (recorded)")
+    add_threads_flag(r)
     r.add_argument("--restart", action="store_true", help="ignore a partial run and start over")
     r.add_argument(
         "--store-gt",
@@ -132,11 +135,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--test-scenes", type=int, default=2, help="scenes held out for scoring")
     a.add_argument("--data-seed", type=int, default=0, help="seed of the rendered data")
     a.set_defaults(func=_ablation)
+    _register_train(bsub)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def _list(args: argparse.Namespace) -> int:
     from ..adapters import ADAPTERS
+
+    refuse_overwriting_inputs(args, [])
 
     rows = []
     for s in ADAPTERS.values():
@@ -198,6 +204,7 @@ def _run(args: argparse.Namespace) -> int:
     for flag, val in (("--data", args.data), ("--out", args.out)):
         if val is None:
             raise LabglassError(f"{flag} is required (unless --dry-run)")
+    _refuse_overwriting_run_inputs(args)
     run = BenchRun(
         gt=args.data,
         images=args.images,
@@ -216,7 +223,7 @@ def _run(args: argparse.Namespace) -> int:
         repeats=args.repeats,
         timing_images=args.timing_images,
         timing_conf=None if str(args.timing_conf).lower() == "none" else float(args.timing_conf),
-        threads=args.threads,
+        threads=plan_threads(args.threads).threads,
         resume=not args.restart,
         copy_gt_to=args.store_gt,
         data_name=args.data_name,
@@ -240,10 +247,29 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _refuse_overwriting_run_inputs(args: argparse.Namespace) -> None:
+    """The record, its predictions and partial files and --store-gt may not hit an input."""
+    from ..bench.runner import partial_path_for, predictions_path_for
+    from ._output import check_output_path
+
+    inputs = [args.config, args.weights, args.model_config, args.data]
+    roots = [] if args.images is None else [args.images]
+    refuse_overwriting_inputs(args, inputs, outputs=("out", "store_gt"), roots=roots)
+    sources = [p for p in inputs if p is not None]
+    derived = {
+        "predictions": predictions_path_for(args.out),
+        "partial run": partial_path_for(args.out),
+    }
+    for what, path in derived.items():
+        check_output_path(path, f"--out's {what}", sources, folder=False, roots=roots)
+
+
 def _ablation(args: argparse.Namespace) -> int:
     from ..bench.ablation import AblationConfig, run_ablation
     from ..bench.synthetic_data import prepare_synthetic_benchmark
 
+    # --data is rendered when absent, and read; --out and --runs-dir accumulate (resumable)
+    refuse_overwriting_inputs(args, [], outputs=(), folders=("out", "runs_dir"))
     data_name = None
     if not (args.data / "train.json").is_file():
         split = prepare_synthetic_benchmark(
@@ -274,4 +300,65 @@ def _ablation(args: argparse.Namespace) -> int:
     table = run_ablation(cfg)
     print(table.markdown)
     print(f"wrote {table.path}")
+    return 0
+
+
+def _register_train(bsub: argparse._SubParsersAction) -> None:
+    t = bsub.add_parser(
+        "train",
+        help="train a framework baseline (solo, yolact, pointrend: MMDetection; maskrcnn: "
+        "torchvision) on a COCO split with its own loop; writes the checkpoint its adapter loads",
+    )
+    # spelled out (not imported from bench.framework_train) so that `labglass --help` stays light
+    t.add_argument("--adapter", required=True, choices=("solo", "yolact", "pointrend", "maskrcnn"))
+    t.add_argument("--data", type=Path, required=True, help="COCO training split (train.json)")
+    t.add_argument("--images", type=Path, required=True, help="folder of the split's images")
+    t.add_argument("--out", type=Path, required=True, help="folder for <adapter>.pth and logs")
+    t.add_argument(
+        "--model-config",
+        default=None,
+        help="MMDetection config: a file or a name in the mmdet wheel (default: the R50 model "
+        "of the paper's row, e.g. solov2/solov2_r50_fpn_ms-3x_coco.py)",
+    )
+    t.add_argument("--imgsz", type=int, default=640, help="longer image side (default 640)")
+    t.add_argument("--iters", type=int, default=1000, help="training iterations (default 1000)")
+    t.add_argument("--time-budget-min", type=float, default=None, help="wall-clock cap, minutes")
+    t.add_argument("--batch", type=int, default=2, help="images per iteration (default 2)")
+    t.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    add_output_flags(t, what="training summary")
+    t.set_defaults(func=_train)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from ..bench.framework_train import train_framework
+
+    refuse_overwriting_inputs(args, [args.data, args.images], folders=("out",))
+    # the frameworks (pycocotools, mmengine's logger) print on stdout: keep it for our output
+    with contextlib.redirect_stdout(sys.stderr):
+        res = train_framework(
+            args.adapter,
+            args.data,
+            args.images,
+            args.out,
+            config=args.model_config,
+            image_size=args.imgsz,
+            max_iters=args.iters,
+            time_budget_s=None if args.time_budget_min is None else args.time_budget_min * 60,
+            batch_size=args.batch,
+            seed=args.seed,
+            threads=args.threads,
+        )
+    record = {
+        "adapter": res.adapter,
+        "weights": str(res.weights),
+        "iterations": res.iterations,
+        "seconds": round(res.seconds, 1),
+        "budget": res.budget,
+    }
+    save_report(args, record)
+    if args.json:
+        print(json.dumps(record, indent=2))
+    else:
+        print(f"wrote {res.weights}\n{res.budget}")
     return 0

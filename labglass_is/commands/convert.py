@@ -53,6 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--images", type=Path, help="folder holding the source images")
     p.add_argument(
+        "--allow-outside-root",
+        action="store_true",
+        help="accept image paths that lead outside the image root (.., absolute paths, "
+        "symlinks out); refused by default, so an annotation cannot pull in other files",
+    )
+    p.add_argument(
         "--link-images",
         action="store_true",
         help="symlink images into the YOLO-seg layout instead of copying",
@@ -106,7 +112,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="LabelMe output: store the image bytes in imageData",
     )
-    p.set_defaults(func=_run)
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a non-empty DST folder whole, once the new one is complete (default: refuse)",
+    )
+    p.set_defaults(func=_run_in_root)
+
+
+def _run_in_root(args: argparse.Namespace) -> int:
+    # the readers without an options flag (mask PNGs, LabPics) follow the command's choice too
+    from ..io.image_files import outside_root_allowed
+
+    with outside_root_allowed(args.allow_outside_root):
+        return _run(args)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -116,8 +135,9 @@ def _run(args: argparse.Namespace) -> int:
     from ..io.formats import detect_format, get_format
 
     # the options to build depend on the formats, so settle them first
-    src_fmt = get_format(args.from_fmt or detect_format(args.src), need="read").name
     dst_fmt = get_format(args.to_fmt, need="write").name
+    _refuse_overwriting_inputs(args, dst_fmt)  # before detecting the format reads the source
+    src_fmt = get_format(args.from_fmt or detect_format(args.src), need="read").name
     if args.images is not None and not args.images.is_dir():
         raise LabglassError("images folder not found", path=args.images)
     report = convert(
@@ -132,6 +152,7 @@ def _run(args: argparse.Namespace) -> int:
         read_options=_read_options(src_fmt, args),
         write_options=_write_options(dst_fmt, args),
         manifest=args.manifest,
+        overwrite=args.overwrite,
     )
     if args.report:
         write_json(args.report, report.to_dict())
@@ -144,19 +165,51 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+CVAT_NAME = "annotations.xml"  # what io.cvat writes into a folder DST
+
+
+def _refuse_overwriting_inputs(args: argparse.Namespace, dst_fmt: str) -> None:
+    """DST and --report may not be, hold, or lie inside an input; checked before reading."""
+    from ..errors import LabglassError
+    from ..io.coco import coco_output_path
+    from ..io.formats import FOLDER_FORMATS
+    from ._output import check_output_path, refuse_overwriting_inputs
+
+    inputs = [args.src, args.label_map, args.categories, args.manifest]
+    roots = [] if args.images is None else [args.images]  # images are looked up by name
+    refuse_overwriting_inputs(args, inputs, outputs=("report",), roots=roots)
+    sources = [Path(p) for p in inputs if p is not None]
+    if dst_fmt in FOLDER_FORMATS:
+        check_output_path(args.dst, "DST", sources, folder=True, roots=roots)
+        dst_path = args.dst
+    else:
+        # COCO and CVAT write one file: DST itself, or a fixed name inside the folder DST
+        if dst_fmt == "coco":
+            dst_path = coco_output_path(args.dst)
+        else:
+            dst_path = args.dst if args.dst.suffix.lower() == ".xml" else args.dst / CVAT_NAME
+        check_output_path(dst_path, "DST", sources, folder=False, roots=roots)
+    if args.report is not None:
+        report, out = args.report.resolve(), dst_path.resolve()
+        if report == out or (dst_fmt in FOLDER_FORMATS and report.is_relative_to(out)):
+            raise LabglassError("--report would overwrite the converted output", path=args.report)
+
+
 def _read_options(fmt: str, args: argparse.Namespace) -> ReadOptions | None:
     """The source format's options from the flags that concern it (None: its defaults)."""
     from ..io import options as o
 
+    outside = args.allow_outside_root
     if fmt == "coco":
-        return o.CocoReadOptions(images_dir=args.images)
+        return o.CocoReadOptions(images_dir=args.images, allow_outside_root=outside)
     if fmt == "cvat":
-        return o.CvatReadOptions(images_dir=args.images)
+        return o.CvatReadOptions(images_dir=args.images, allow_outside_root=outside)
     if fmt == "via":
         return o.ViaReadOptions(
             images_dir=args.images,
             label_attribute=args.label_attribute,
             default_label=args.default_label,
+            allow_outside_root=outside,
         )
     if fmt == "mask_png":
         return o.MaskPngReadOptions(
@@ -166,6 +219,10 @@ def _read_options(fmt: str, args: argparse.Namespace) -> ReadOptions | None:
             connectivity=args.connectivity,
         )
     # LabelMe and YOLO-seg locate their images themselves
+    if fmt == "labelme":
+        return o.LabelmeReadOptions(allow_outside_root=outside)
+    if fmt == "yolo_seg":
+        return o.YoloSegReadOptions(allow_outside_root=outside)
     return None
 
 
@@ -175,10 +232,16 @@ def _write_options(fmt: str, args: argparse.Namespace) -> WriteOptions | None:
 
     if fmt == "labelme":
         return o.LabelmeWriteOptions(
-            image_root=args.images, embed_images=args.embed_images, rle_as=args.rle_as
+            image_root=args.images,
+            embed_images=args.embed_images,
+            rle_as=args.rle_as,
+            allow_outside_root=args.allow_outside_root,
         )
     if fmt == "yolo_seg":
         return o.YoloSegWriteOptions(
-            image_root=args.images, link=args.link_images, labels_only=args.labels_only
+            image_root=args.images,
+            link=args.link_images,
+            labels_only=args.labels_only,
+            allow_outside_root=args.allow_outside_root,
         )
     return None

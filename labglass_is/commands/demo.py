@@ -28,6 +28,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="exit 0 even when a stage produced nothing usable (e.g. an untrained model)",
     )
+    p.add_argument(
+        "--scenes", type=int, help="synthetic scenes to render (default 30; --quick: 10)"
+    )
+    p.add_argument(
+        "--until",
+        metavar="STAGE",
+        help="stop after this stage: render, frames, convert, validate, split, card, train, "
+        "bench, geometry or qa (default: all)",
+    )
+    p.add_argument(
+        "--train-minutes",
+        type=float,
+        help="time budget of the train stage, validation included (default 5; --quick: none)",
+    )
+    p.add_argument(
+        "--train-steps",
+        type=int,
+        help="optimiser-step budget of the train stage (--quick: 6; 0: no step budget)",
+    )
     add_threads_flag(p)
     add_output_flags(p, what="summary", progress=True)
     p.set_defaults(func=_run)
@@ -43,7 +62,18 @@ def _run(args: argparse.Namespace) -> int:
         DemoConfig.for_mode(args.out, quick=args.quick, seed=args.seed),
         progress=show_progress(args),
         threads=args.threads,
+        until=args.until,
     )
+    if args.scenes is not None:
+        if args.scenes < 3:
+            from ..errors import LabglassError
+
+            raise LabglassError("the split needs at least 3 scenes", record="--scenes")
+        cfg = replace(cfg, n_scenes=args.scenes)
+    if args.train_minutes is not None:
+        cfg = replace(cfg, train_minutes=args.train_minutes or None)
+    if args.train_steps is not None:
+        cfg = replace(cfg, train_steps=args.train_steps or None)
     summary = run_demo(cfg)
     emit(args, summary.to_dict(), f"{summary.text()}\n\nall outputs are under {cfg.out.resolve()}")
     if summary.degraded and not args.allow_degraded:

@@ -13,10 +13,12 @@ from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_pro
 def register(sub) -> None:
     p = sub.add_parser(
         "eval",
-        help="score COCO results: BF, slender BF, mAP (pycocotools), mIoU",
+        help="score COCO results: BF, slender BF, mAP (COCOeval), mIoU",
         description="Validate a COCO results file and score it against a COCO GT file: boundary "
-        "F (DAVIS, PQ-style and matched), slender BF, mAP50/75/50:95 (segm and bbox, "
-        "pycocotools), mIoU strict and the authors' reference definition.",
+        "F (DAVIS, PQ-style and matched), slender BF, mAP50/75/50:95 (segm and bbox; "
+        "faster-coco-eval where installed, else pycocotools, same digits), mIoU strict and "
+        "the authors' reference definition. The results file is streamed: a million "
+        "predictions cost their RLE strings, not a dict each.",
     )
     p.add_argument("--gt", required=True, help="COCO instances JSON (ground truth)")
     p.add_argument("--pred", required=True, help="COCO results JSON (RLE segmentations, scores)")
@@ -39,7 +41,7 @@ def register(sub) -> None:
         help="comma-separated slender category names (default: the taxonomy's, by name)",
     )
     p.add_argument("--plots", default=None, help="write figures (PNG) into this folder")
-    p.add_argument("--no-map", action="store_true", help="skip pycocotools mAP")
+    p.add_argument("--no-map", action="store_true", help="skip mAP (COCOeval)")
     p.add_argument(
         "--boundary-ap", action="store_true", help="add Boundary AP (Cheng et al.; slower)"
     )
@@ -50,7 +52,7 @@ def register(sub) -> None:
 def _run(args: argparse.Namespace) -> int:
     from ..metrics.evaluate import evaluate
 
-    refuse_overwriting_inputs(args, [Path(args.gt), Path(args.pred)])
+    refuse_overwriting_inputs(args, [Path(args.gt), Path(args.pred)], folders=("plots",))
 
     slender = None if args.slender is None else args.slender.split(",")
     if not 0 < args.iou_threshold <= 1:

@@ -27,6 +27,9 @@ def register(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ._output import refuse_overwriting_inputs
+
+    refuse_overwriting_inputs(args, [args.weights], outputs=("out",))  # before torch's import
     import torch
 
     from ..errors import LabglassError

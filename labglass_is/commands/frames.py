@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..frames.config import FrameFilterConfig, settings_flags
-from ._output import add_output_flags, emit, show_progress
+from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from ..frames import extract_frames
 
+    refuse_overwriting_inputs(args, args.videos, folders=("out",))
     config = FrameFilterConfig(**{s.field: getattr(args, s.field) for s in settings_flags()})
     workers = args.workers or min(4, os.cpu_count() or 1, len(args.videos))
     report = extract_frames(

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from ._output import add_output_flags, save_report, show_progress
+from ._output import add_output_flags, refuse_overwriting_inputs, save_report, show_progress
 
 
 def register(sub) -> None:
@@ -101,6 +101,7 @@ def _table3(args) -> int:
     from ..errors import LabglassError
     from ..studies.table3 import Setting, Table3Config, ViewPlan, run_table3
 
+    refuse_overwriting_inputs(args, [], folders=("out",))
     if args.wrong_assoc > 0 and args.association != "oracle":
         raise LabglassError("--wrong-assoc needs --association oracle (the tracker makes its own)")
     cfg = Table3Config(
@@ -146,6 +147,7 @@ def _table3(args) -> int:
 def _avoid(args) -> int:
     from ..studies.avoid import AvoidConfig, _json_safe, run_avoid
 
+    refuse_overwriting_inputs(args, [], folders=("out",))
     levels = tuple(x.strip() for x in args.levels.split(",") if x.strip())
     cfg = AvoidConfig(
         trials_per_level=args.trials,

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ._output import add_output_flags, save_report
+from ._output import add_output_flags, refuse_overwriting_inputs, save_report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,6 +47,7 @@ def _verify(args: argparse.Namespace) -> int:
     from ..bench.verify import verify_leaderboard
     from ..errors import LabglassError
 
+    refuse_overwriting_inputs(args, [args.root])  # a report in ROOT/results would be a record
     checks = verify_leaderboard(args.root, atol=args.atol, rescore=args.rescore)
     if not checks:
         raise LabglassError("no records to verify", path=args.root)

@@ -35,13 +35,16 @@ def register(sub) -> None:
 def _run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from ._output import refuse_overwriting_inputs
+
+    # before torch is imported, which takes seconds
+    inputs = [args.weights, args.data]
+    refuse_overwriting_inputs(args, inputs, outputs=("out",), roots=[args.images])
     from ..atomic import write_json
     from ..errors import LabglassError
     from ..models.predict import predict_folder
     from ..threads import apply_threads, plan_threads
-    from ._output import refuse_overwriting_inputs
 
-    refuse_overwriting_inputs(args, [args.weights, args.images, args.data], outputs=("out",))
     folder = Path(args.images)
     if not folder.is_dir():
         raise LabglassError("image folder not found", path=folder, record="--images")

@@ -83,8 +83,9 @@ def _run(args: argparse.Namespace) -> int:
     from ..io.coco import read_coco
     from ..qa import build_qa_recording, spawn_viewer
 
-    inputs = [args.dataset, args.pred, args.manifest, args.findings, *args.scene]
-    refuse_overwriting_inputs(args, inputs, outputs=("report", "out"))
+    geometry = [item.partition("=")[2] or item for item in args.geometry]
+    inputs = [args.dataset, args.pred, args.manifest, args.findings, *args.scene, *geometry]
+    refuse_overwriting_inputs(args, inputs, outputs=("report", "out"), roots=[args.images])
     ds = read_coco(args.dataset)
     images = None if args.no_images else (args.images or args.dataset.parent)
     findings = args.findings

@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 
 from ..errors import LabglassError
-from ._output import add_output_flags, save_report
+from ._output import (
+    add_output_flags,
+    add_overwrite_flag,
+    refuse_overwriting_inputs,
+    save_report,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -61,6 +66,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "folder); needed for the perceptual-hash part of the audit",
     )
     p.add_argument(
+        "--allow-outside-root",
+        action="store_true",
+        help="accept image paths that lead outside the image root (.., absolute paths, "
+        "symlinks out); refused by default",
+    )
+    p.add_argument(
         "--threshold",
         type=int,
         default=6,
@@ -74,8 +85,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="audit the train/val/test.json in SPLITDIR instead of splitting",
     )
     p.add_argument("--no-audit", action="store_true", help="skip the audit after splitting")
+    add_overwrite_flag(p)
     add_output_flags(p)
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run_in_root)
+
+
+def _run_in_root(args: argparse.Namespace) -> int:
+    from ..io.image_files import outside_root_allowed
+
+    with outside_root_allowed(args.allow_outside_root):
+        return _run(args)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -89,6 +108,7 @@ def _run(args: argparse.Namespace) -> int:
     )
 
     if args.audit is not None:
+        refuse_overwriting_inputs(args, [args.audit, args.manifest], roots=[args.images])
         splits = read_splits(args.audit)
         if args.manifest is not None:  # splits made elsewhere: their groups come from the frames
             from ..frames.provenance import join_manifest
@@ -107,6 +127,8 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.dataset is None or args.out is None:
         raise LabglassError("give DATASET and --out to split, or --audit SPLITDIR")
+    inputs = [args.dataset, args.manifest]
+    refuse_overwriting_inputs(args, inputs, folders=("out",), roots=[args.images])
     run = split_and_audit(
         read_split_source(args.dataset),
         args.out,
@@ -118,6 +140,7 @@ def _run(args: argparse.Namespace) -> int:
         threshold=args.threshold,
         audit=not args.no_audit,
         manifest=args.manifest,
+        overwrite=args.overwrite,
     )
     if not args.json:
         for note in run.notes:

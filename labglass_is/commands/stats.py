@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._output import add_overwrite_flag, refuse_overwriting_inputs
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -16,6 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", type=Path, metavar="DATASET")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--title", default=None, help="card title (default: from the input name)")
+    add_overwrite_flag(p)
     p.set_defaults(func=_run)
 
 
@@ -24,8 +27,9 @@ def _run(args: argparse.Namespace) -> int:
     from ..splits import read_splits
     from ..stats import write_dataset_card
 
+    refuse_overwriting_inputs(args, [args.dataset], outputs=(), folders=("out",))
     data = read_splits(args.dataset) if args.dataset.is_dir() else read_coco(args.dataset)
     title = args.title or f"Dataset card: {args.dataset.name}"
-    path = write_dataset_card(data, args.out, title=title)
+    path = write_dataset_card(data, args.out, title=title, overwrite=args.overwrite)
     print(f"dataset card: {path}")
     return 0

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ._output import add_output_flags, save_report, show_progress
+from ._output import add_output_flags, refuse_overwriting_inputs, save_report, show_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _render(args: argparse.Namespace) -> int:
     from ..synth.benchmark import render_benchmark
 
+    refuse_overwriting_inputs(args, [], folders=("out",))
     paths = render_benchmark(
         args.out,
         n_scenes=args.scenes,
@@ -101,6 +102,7 @@ def _render(args: argparse.Namespace) -> int:
 def _meshes(args: argparse.Namespace) -> int:
     from ..synth.meshes import build_mesh, export_mesh, mesh_categories
 
+    refuse_overwriting_inputs(args, [], folders=("out",))
     rows = []
     for name in mesh_categories():
         mesh = build_mesh(name)
@@ -129,6 +131,7 @@ def _meshes(args: argparse.Namespace) -> int:
 def _scene(args: argparse.Namespace) -> int:
     from ..synth.scene_file import read_scene
 
+    refuse_overwriting_inputs(args, [args.path])
     rec = read_scene(args.path)
     report = {
         "scene_id": rec.scene_id,

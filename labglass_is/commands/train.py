@@ -50,14 +50,15 @@ def register(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # the run folder is resumable (--resume continues it): refused only when it hits an input;
+    # checked before torch is imported, which takes seconds
+    roots = [args.images, args.val_images]
+    refuse_overwriting_inputs(args, [args.data, args.val], folders=("out",), roots=roots)
     from ..models.data import AugmentConfig
     from ..models.loss import LossWeights
     from ..models.train import TrainConfig, train
     from ..threads import apply_threads, plan_threads
 
-    # the run folder is resumable (--resume continues it): refused only when it hits an input
-    inputs = [args.data, args.val, args.images, args.val_images]
-    refuse_overwriting_inputs(args, inputs, folders=("out",))
     plan = apply_threads(plan_threads(args.threads, args.workers))
     cfg = TrainConfig(
         data=args.data or "",

@@ -27,6 +27,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--images", type=Path, help="folder holding the images (file_name root)")
     p.add_argument(
+        "--allow-outside-root",
+        action="store_true",
+        help="accept image paths that lead outside the image root (.., absolute paths, "
+        "symlinks out); refused by default",
+    )
+    p.add_argument(
         "--overlap-threshold",
         type=float,
         default=0.5,
@@ -44,7 +50,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="print at most this many findings (all go to --json / --report)",
     )
     add_output_flags(p, what="summary and every finding")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run_in_root)
+
+
+def _run_in_root(args: argparse.Namespace) -> int:
+    from ..io.image_files import outside_root_allowed
+
+    with outside_root_allowed(args.allow_outside_root):
+        return _run(args)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -53,7 +66,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if not 0.0 <= args.overlap_threshold <= 1.0:
         raise LabglassError(f"--overlap-threshold must be in [0, 1], got {args.overlap_threshold}")
-    refuse_overwriting_inputs(args, [args.dataset])
+    refuse_overwriting_inputs(args, [args.dataset], roots=[args.images])
     ds, findings = validate_path(
         args.dataset,
         fmt=args.fmt,

@@ -38,6 +38,19 @@ class DuplicateDecision:
     ssim_of: dict[int, float]  # dropped item -> its SSIM with that kept item
 
 
+# Kept neighbours are compared in rounds of this many, closest in pHash first; the first round
+# with a confirmed duplicate ends the search (see remove_near_duplicates).
+_ROUND = 8
+
+
+def _ssim_or_below(a: analysis.SsimStats, b: analysis.SsimStats, min_ssim: float) -> float | None:
+    """The exact SSIM, or None where a float32 estimate puts the pair clearly below the
+    threshold (most comparisons between kept frames of a still camera)."""
+    if analysis.ssim_estimate(a, b) < min_ssim - analysis.SCREEN_MARGIN:
+        return None
+    return analysis.ssim_of(a, b)
+
+
 def remove_near_duplicates(
     hashes: np.ndarray,
     sharpness: np.ndarray,
@@ -45,35 +58,66 @@ def remove_near_duplicates(
     *,
     max_hamming: int,
     min_ssim: float,
+    known_ssim: dict[tuple[int, int], float | None] | None = None,
 ) -> DuplicateDecision:
     """Keep a set in which no two items are duplicates (pHash close AND SSIM confirmed).
 
     Greedy in order of decreasing sharpness (ties: the earlier item), so the sharpest frame of
     every duplicate set survives; items are given in (video, frame) order, which makes the
     result deterministic.
+
+    An item is dropped as soon as one kept neighbour confirms it, which is what decides the
+    kept set; kept neighbours are tried closest in pHash first (ties: the earlier item), in
+    rounds of ``_ROUND``, and the item is recorded against the most similar neighbour of the
+    first round that confirms it. On a static camera nearly every frame is a candidate of
+    every kept frame, and this turns the pass from one SSIM per (item, kept neighbour) into
+    about one round per dropped item. Each thumbnail's SSIM statistics are computed once.
+
+    ``known_ssim`` maps ``(i, j)``, ``i < j``, to an SSIM already computed, or None for "below
+    ``min_ssim``" (a video's own pass stored them in its part); every value computed here is
+    added to it, so the caller can store them in turn.
     """
     n = len(hashes)
-    neighbours: dict[int, list[int]] = {}
-    for i, j, _ in pairs_within(hashes, max_hamming):
-        neighbours.setdefault(i, []).append(j)
-        neighbours.setdefault(j, []).append(i)
+    h = np.ascontiguousarray(hashes, dtype=np.uint64)
     order = sorted(range(n), key=lambda k: (-float(sharpness[k]), k))
     keep = np.zeros(n, dtype=bool)
+    kept: list[int] = []
     duplicate_of: dict[int, int] = {}
     ssim_of: dict[int, float] = {}
+    stats: dict[int, analysis.SsimStats] = {}
+    known = {} if known_ssim is None else known_ssim
+
+    def stat(k: int) -> analysis.SsimStats:
+        if k not in stats:
+            stats[k] = analysis.SsimStats(thumbs[k])
+        return stats[k]
+
     for i in order:
         best: tuple[float, int] | None = None
-        for j in neighbours.get(i, ()):
-            if not keep[j]:
-                continue
-            s = analysis.ssim(thumbs[i], thumbs[j])
-            if s >= min_ssim and (best is None or s > best[0]):
-                best = (s, j)
+        if kept:
+            ks = np.asarray(kept)
+            dist = imagehash.hamming_matrix(h[i : i + 1], h[ks])[0].astype(np.int64)
+            close = np.flatnonzero(dist <= max_hamming)
+            # closest first, then input order: a stable, deterministic visiting order
+            close = close[np.lexsort((ks[close], dist[close]))]
+            for start in range(0, len(close), _ROUND):
+                for j in ks[close[start : start + _ROUND]].tolist():
+                    key = (i, j) if i < j else (j, i)
+                    if key in known:
+                        s = known[key]
+                    else:
+                        s = known[key] = _ssim_or_below(stat(i), stat(j), min_ssim)
+                    if s is not None and s >= min_ssim and (best is None or s > best[0]):
+                        best = (s, j)
+                if best is not None:
+                    break
         if best is None:
             keep[i] = True
+            kept.append(i)
         else:
             duplicate_of[i] = best[1]
             ssim_of[i] = round(best[0], 4)
+            stats.pop(i, None)  # never compared again
     return DuplicateDecision(keep, duplicate_of, ssim_of)
 
 

@@ -14,7 +14,9 @@ start and rewrites the same file names with the same bytes, so nothing is duplic
 The output folder accumulates: every video ever extracted into it stays in its manifest. The
 global near-duplicate pass is recomputed over all parts at the end of every run; a frame it
 drops is parked (renamed) under the state folder rather than deleted, so a later run that
-changes its mind can bring it back.
+changes its mind can bring it back. A frame that its own video's duplicate pass already drops
+is never encoded (most of a still camera's frames); should the global pass keep it after all,
+it is decoded from the video again, to the same bytes (``_write_missing``).
 """
 
 from __future__ import annotations
@@ -24,11 +26,15 @@ import json
 import os
 import queue
 import re
+import signal
+import sys
+import threading
 import time
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from multiprocessing import get_context
+from multiprocessing.managers import SyncManager
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +46,15 @@ from ..errors import LabglassError
 from .config import FrameFilterConfig
 from .dedup import cluster_ids, remove_near_duplicates
 from .manifest import MANIFEST_NAME, ManifestEntry, write_manifest
-from .video import DROP_REASONS, Candidate, VideoReport, VideoResult, open_capture, process_video
+from .video import (
+    DROP_REASONS,
+    Candidate,
+    VideoReport,
+    VideoResult,
+    open_capture,
+    process_video,
+    write_frames_again,
+)
 
 STATE_DIR = ".labglass_frames"
 IMAGES_DIR = "images"
@@ -188,6 +202,7 @@ def _save_part(state: _State, result: VideoResult, signature: dict[str, Any], fp
             "signature": signature,
             "report": result.report.to_dict(),
             "candidates": [c.to_dict() for c in result.candidates],
+            "ssim_pairs": [list(p) for p in result.ssim_pairs],
         },
         indent=None,
     )
@@ -368,9 +383,19 @@ def _run_pool(
     bars: _Bars,
 ) -> None:
     ctx = get_context("spawn")  # never fork a process that may hold OpenCV/torch threads
-    with ctx.Manager() as manager:
+    # Workers (and the queue's manager) die with this process: a kill -9 of the command must
+    # not leave orphans writing frames into the output folder.
+    watch = (os.getpid(),)
+    manager = SyncManager(ctx=ctx)
+    manager.start(die_with_parent, watch)
+    with manager:
         q = manager.Queue()
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)),
+            mp_context=ctx,
+            initializer=die_with_parent,
+            initargs=watch,
+        ) as pool:
             futures: dict[Future, str] = {
                 pool.submit(_worker, str(p), vid, str(out_dir), config.to_dict(), q): vid
                 for p, vid in todo
@@ -383,6 +408,32 @@ def _run_pool(
                     f.result()  # a crash in a worker is a bug: let it surface
                     bars.done(futures[f])
             _drain(q, bars)
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Child-process initializer: end this process as soon as ``parent_pid`` is gone.
+
+    On Linux the kernel does it (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); everywhere a daemon
+    thread also polls ``os.getppid()``, which changes when the parent dies and the child is
+    re-parented.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no prctl: the thread below still does it
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _drain(q: Any, bars: _Bars) -> None:
@@ -404,6 +455,7 @@ def _global_pass(
     reports: list[VideoReport] = []
     items: list[tuple[str, str, Candidate]] = []
     thumbs: list[np.ndarray] = []
+    known_ssim: dict[tuple[int, int], float | None] = {}
     for vid in sorted(parts):
         d = parts[vid]
         rep = VideoReport.from_dict(d["report"])
@@ -418,12 +470,21 @@ def _global_pass(
                     path=state.thumbs_path(vid),
                 )
             thumbs.extend(arr)
+        # the video's own pass compared its frames already: the same pairs, the same values
+        off = len(items)
+        for a, b, v in d.get("ssim_pairs", []):
+            known_ssim[off + int(a), off + int(b)] = None if v is None else float(v)
         items.extend((vid, rep.video_path, c) for c in cands)
 
     hashes = np.array([c.hash for _, _, c in items], dtype=np.uint64)
     sharp = np.array([c.sharpness for _, _, c in items], dtype=np.float64)
     decision = remove_near_duplicates(
-        hashes, sharp, thumbs, max_hamming=config.dup_hamming, min_ssim=config.dup_ssim
+        hashes,
+        sharp,
+        thumbs,
+        max_hamming=config.dup_hamming,
+        min_ssim=config.dup_ssim,
+        known_ssim=known_ssim,
     )
     kept_idx = np.flatnonzero(decision.keep)
     clusters = cluster_ids(hashes[kept_idx], config.cluster_hamming)
@@ -433,6 +494,7 @@ def _global_pass(
         for i, j in sorted(decision.duplicate_of.items())
     ]
     _park_and_restore(out_dir, state, items, decision.keep)
+    _write_missing(out_dir, state, items, decision.keep, config)
 
     by_video: dict[str, VideoReport] = {r.video_id: r for r in reports}
     entries: list[ManifestEntry] = []
@@ -500,6 +562,33 @@ def _global_pass(
 
 def _add(d: dict[str, int], key: str, n: int) -> None:
     d[key] = d.get(key, 0) + n
+
+
+def _write_missing(
+    out_dir: Path,
+    state: _State,
+    items: list[tuple[str, str, Candidate]],
+    keep: np.ndarray,
+    config: FrameFilterConfig,
+) -> None:
+    """Write the kept frames that were never written: a video's own duplicate pass dropped
+    them, the global pass (over more videos) keeps them. They are decoded again."""
+    wanted: dict[str, dict[int, Path]] = {}
+    for k, (_, vpath, c) in enumerate(items):
+        live = out_dir / c.file
+        if keep[k] and not live.exists() and not (state.parked / c.file).exists():
+            live.parent.mkdir(parents=True, exist_ok=True)
+            wanted.setdefault(vpath, {})[c.frame_index] = live
+    for vpath, frames in wanted.items():
+        lost = write_frames_again(Path(vpath), frames, config)
+        if lost:
+            raise LabglassError(
+                f"{len(lost)} kept frame(s) of this video were not stored and it cannot be "
+                "decoded again (moved or changed?); give it again or use --restart",
+                path=vpath,
+            )
+    if wanted and hasattr(os, "sync"):
+        os.sync()
 
 
 def _park_and_restore(

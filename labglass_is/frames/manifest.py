@@ -9,6 +9,7 @@ from typing import Any
 
 from ..atomic import write_text
 from ..errors import LabglassError
+from ..userfiles import parse_json, read_json_text
 
 MANIFEST_NAME = "manifest.jsonl"
 
@@ -75,19 +76,15 @@ def read_manifest(path: str | Path) -> list[ManifestEntry]:
     p = Path(path)
     if p.is_dir():
         p = p / MANIFEST_NAME
-    try:
-        lines = p.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise LabglassError("manifest not found", path=p) from None
+    if not p.exists():
+        raise LabglassError("manifest not found", path=p)
+    lines = read_json_text(p).splitlines()
     out = []
     for n, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         rec = f"line {n}"
-        try:
-            d = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise LabglassError(f"not valid JSON ({exc.msg})", path=p, record=rec) from None
+        d = parse_json(line, p, record=rec)
         if not isinstance(d, dict):
             raise LabglassError("not a JSON object", path=p, record=rec)
         missing = [k for k in _REQUIRED if k not in d]

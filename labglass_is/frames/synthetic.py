@@ -13,6 +13,7 @@ frame has real texture; redundancy is planted on purpose and labelled:
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -160,6 +161,86 @@ def make_paused_video(
         y = int((canvas.shape[0] - h) / 2)
         view = _view(canvas, int(x), y, w, h).astype(np.float32)
         view += rng.normal(0, noise, view.shape)
+        writer.write(np.clip(view, 0, 255).astype(np.uint8))
+    writer.release()
+    return n
+
+
+def make_static_video(
+    path: str | Path,
+    *,
+    seconds: float = 80.0,
+    size: tuple[int, int] = (768, 576),
+    fps: float = 10.0,
+    walkers: int = 5,
+    noise: float = 2.5,
+    flicker: float = 0.02,
+    seed: int = 0,
+) -> int:
+    """A fixed camera over a still scene that people walk through (OpenCV's ``vtest.avi`` is
+    such footage: 795 frames, 768x576): sensor noise, a small brightness flicker, ``walkers``
+    textured figures crossing the picture. Nearly every frame is a near-duplicate of nearly
+    every other, the hard case of the global pass. Returns the number of frames written."""
+    rng = np.random.default_rng(seed)
+    w, h = size
+    canvas = photo_mosaic()
+    scene = cv2.resize(_view(canvas, 0, 0, canvas.shape[1], canvas.shape[0]), (w, h))
+    figures = [
+        _view(canvas, int(rng.integers(0, 1700)), int(rng.integers(0, 800)), w // 16, h // 5)
+        for _ in range(walkers)
+    ]
+    starts = rng.uniform(0, w, walkers)
+    rows = rng.uniform(h * 0.3, h * 0.75, walkers).astype(int)
+    speeds = rng.uniform(15, 45, walkers) * rng.choice([-1.0, 1.0], walkers)
+    n = int(round(seconds * fps))
+    span = w + w // 16
+    writer = _writer(Path(path), fps, size)
+    noise_bank = [rng.normal(0, noise, (h, w, 3)).astype(np.float32) for _ in range(8)]
+    for i in range(n):
+        frame = scene.copy()
+        t = i / fps
+        for fig, x0, y, v in zip(figures, starts, rows, speeds):
+            x = int((x0 + v * t) % span) - w // 16
+            fh, fw = fig.shape[:2]
+            a, b = max(x, 0), min(x + fw, w)
+            if a < b:
+                frame[y : y + fh, a:b] = fig[:, a - x : b - x]
+        out = frame.astype(np.float32) * (1.0 + flicker * math.sin(2 * math.pi * 0.7 * t))
+        out += noise_bank[int(rng.integers(0, len(noise_bank)))]
+        writer.write(np.clip(out, 0, 255).astype(np.uint8))
+    writer.release()
+    return n
+
+
+def make_moving_video(
+    path: str | Path,
+    *,
+    seconds: float = 60.0,
+    size: tuple[int, int] = (640, 360),
+    fps: float = 30.0,
+    noise: float = 2.0,
+    seed: int = 0,
+) -> int:
+    """A hand-held camera wandering over the photo mosaic without pauses (a smooth random
+    walk, occasionally coming back over earlier views). Returns the number of frames written."""
+    rng = np.random.default_rng(seed)
+    w, h = size
+    canvas = photo_mosaic()
+    max_x, max_y = canvas.shape[1] - w - 1, canvas.shape[0] - h - 1
+    x, y = max_x / 2, max_y / 2
+    vx, vy = 60.0, 20.0
+    n = int(round(seconds * fps))
+    writer = _writer(Path(path), fps, size)
+    for _ in range(n):
+        vx = 0.97 * vx + rng.normal(0, 12)
+        vy = 0.97 * vy + rng.normal(0, 6)
+        x, y = x + vx / fps, y + vy / fps
+        if not 0 <= x <= max_x:
+            vx, x = -vx, min(max(x, 0), max_x)
+        if not 0 <= y <= max_y:
+            vy, y = -vy, min(max(y, 0), max_y)
+        view = _view(canvas, int(x), int(y), w, h).astype(np.float32)
+        view += rng.normal(0, noise, view.shape).astype(np.float32)
         writer.write(np.clip(view, 0, 255).astype(np.uint8))
     writer.release()
     return n

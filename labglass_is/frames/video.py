@@ -129,6 +129,14 @@ class VideoResult:
     report: VideoReport
     candidates: list[Candidate]
     thumbnails: np.ndarray  # (N, h, w) uint8, the SSIM thumbnails of the candidates
+    # SSIMs the video's own duplicate pass computed, (i, j, ssim) over candidate positions
+    ssim_pairs: list[tuple[int, int, float | None]] = field(default_factory=list)
+
+
+# Candidate frames are held in memory, not encoded, until the video's own near-duplicate pass
+# has run (on a static camera it drops most of them); beyond this many bytes the oldest held
+# frame is written at once, as every frame used to be.
+HOLD_BYTES = 768 << 20
 
 
 def _encode(frame: np.ndarray, config: FrameFilterConfig) -> bytes:
@@ -173,12 +181,20 @@ def process_video(
     image_prefix: str = "images",
     progress: ProgressFn | None = None,
     write_images: bool = True,
+    hold_bytes: int | None = None,
 ) -> VideoResult:
     """Decode one video, apply stages 1-4 of :class:`FrameFilterConfig`, write kept frames.
 
     ``file`` of each candidate is ``image_prefix/<name>``; images are written atomically to
     ``images_dir``. ``progress`` is called with the number of frames grabbed since its last call.
+
+    A candidate that the near-duplicate pass over this video's own candidates drops is not
+    written (most are dropped by the global pass too, and JPEG encoding was the largest cost
+    after decoding); should the global pass keep it after all, the driver decodes it again
+    (:func:`write_frames_again`). Beyond ``hold_bytes`` (default :data:`HOLD_BYTES`) of held
+    pixels, the held frames that pass drops so far are forgotten and the oldest others written.
     """
+    hold_bytes = HOLD_BYTES if hold_bytes is None else hold_bytes
     t0 = time.perf_counter()
     report = VideoReport(video_id=video_id, video_path=str(video_path))
     if not video_path.exists():
@@ -190,16 +206,56 @@ def process_video(
     if video_path.stat().st_size == 0:
         report.status, report.message = "empty", "zero-length file"
         return _empty_result(report, 1, config)
+    refused = _oversized(video_path, None)
+    if refused:
+        report.status, report.message = "unreadable", refused
+        return _empty_result(report, 1, config)
     cap = open_capture(video_path)
     if not cap.isOpened():
         report.status, report.message = "unreadable", "OpenCV could not open it as a video"
         return _empty_result(report, 1, config)
+    refused = _oversized(video_path, cap)
+    if refused:
+        cap.release()
+        report.status, report.message = "unreadable", refused
+        return _empty_result(report, 1, config)
     try:
         return _decode_and_filter(
-            cap, report, images_dir, config, image_prefix, progress, write_images, t0
+            cap, report, images_dir, config, image_prefix, progress, write_images, hold_bytes, t0
         )
     finally:
         cap.release()
+
+
+def _oversized(path: Path, cap: cv2.VideoCapture | None) -> str | None:
+    """Why the frames of ``path`` are too large to decode (None when they are not).
+
+    Before opening, a still image given as a video (OpenCV opens one as a one-frame video) is
+    checked by its header; once open, the frame size the container declares. Either way nothing
+    beyond :func:`labglass_is.limits.check_image_size` is decoded.
+    """
+    from ..errors import LabglassError
+    from ..io.image_files import HEAD_BYTES, ImageFileError, image_kind, probe_image_file
+    from ..limits import check_image_size
+
+    try:
+        if cap is None:
+            with open(path, "rb") as fh:
+                head = fh.read(HEAD_BYTES)
+            if image_kind(head) is not None:
+                probe_image_file(path, exif=False)
+            return None
+        w = cap.get(cv2.CAP_PROP_FRAME_WIDTH)
+        h = cap.get(cv2.CAP_PROP_FRAME_HEIGHT)
+        if math.isfinite(w) and math.isfinite(h) and w > 0 and h > 0:
+            check_image_size(int(w), int(h))
+    except ImageFileError as exc:
+        return exc.message
+    except LabglassError as exc:
+        return f"frame {exc.message}"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    return None
 
 
 def _decode_and_filter(
@@ -210,6 +266,7 @@ def _decode_and_filter(
     image_prefix: str,
     progress: ProgressFn | None,
     write_images: bool,
+    hold_bytes: int,
     t0: float,
 ) -> VideoResult:
     fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
@@ -231,6 +288,9 @@ def _decode_and_filter(
     pending = 0
     decode_errors_in_row = 0
     stopped_by_range = False
+    held: deque[tuple[int, str, np.ndarray]] = deque()  # (candidate position, name, frame)
+    held_bytes = 0
+    known: dict[tuple[int, int], float | None] = {}  # this video's SSIMs, computed once
 
     def drop(reason: str) -> None:
         drops[reason] += 1
@@ -268,7 +328,7 @@ def _decode_and_filter(
                 break
             continue
         decode_errors_in_row = 0
-        gray = imagehash.analysis_image(frame, config.analysis_width)
+        gray = analysis.grey_analysis_image(frame, config.analysis_width)
         h: int | None = None  # the pHash costs as much as the block gate: only when needed
         gate_score: float | None = None
         if last_kept_gray is not None and last_kept_gray.shape != gray.shape:
@@ -310,9 +370,8 @@ def _decode_and_filter(
             h = imagehash.phash(gray)
         name = config.file_name(report.video_id, index)
         if write_images:
-            # temp file + rename, no fsync per frame (it cost as much as the filters together);
-            # the driver flushes once before it records the video as finished
-            write_bytes(images_dir / name, _encode(frame, config))
+            held.append((len(candidates), name, frame))
+            held_bytes += frame.nbytes
         report.height, report.width = frame.shape[:2]
         candidates.append(
             Candidate(
@@ -331,6 +390,10 @@ def _decode_and_filter(
         if thumbs and thumb.shape != thumbs[0].shape:
             thumb = cv2.resize(thumb, thumbs[0].shape[::-1], interpolation=cv2.INTER_AREA)
         thumbs.append(thumb)
+        if held_bytes > hold_bytes:
+            held_bytes = _release_held(
+                held, candidates, thumbs, images_dir, config, known, hold_bytes
+            )
         since_kept.clear()
         last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
     if progress is not None and pending:
@@ -353,6 +416,97 @@ def _decode_and_filter(
             )
     if report.message and report.status == "ok":
         report.status = "truncated"
-    report.seconds = round(time.perf_counter() - t0, 4)
     thumb_arr = np.stack(thumbs) if thumbs else np.zeros((0, 1, config.ssim_width), np.uint8)
-    return VideoResult(report, candidates, thumb_arr)
+    pairs = _write_held(held, candidates, list(thumb_arr), images_dir, config, known)
+    report.seconds = round(time.perf_counter() - t0, 4)
+    return VideoResult(report, candidates, thumb_arr, pairs)
+
+
+def _own_pass(
+    candidates: list[Candidate],
+    thumbs: list[np.ndarray],
+    config: FrameFilterConfig,
+    known: dict[tuple[int, int], float | None],
+) -> np.ndarray:
+    """Keep flags of the near-duplicate pass over this video's candidates so far."""
+    from .dedup import remove_near_duplicates
+
+    return remove_near_duplicates(
+        np.array([c.hash for c in candidates], dtype=np.uint64),
+        np.array([c.sharpness for c in candidates], dtype=np.float64),
+        thumbs,
+        max_hamming=config.dup_hamming,
+        min_ssim=config.dup_ssim,
+        known_ssim=known,
+    ).keep
+
+
+def _release_held(
+    held: deque[tuple[int, str, np.ndarray]],
+    candidates: list[Candidate],
+    thumbs: list[np.ndarray],
+    images_dir: Path,
+    config: FrameFilterConfig,
+    known: dict[tuple[int, int], float | None],
+    hold_bytes: int,
+) -> int:
+    """Over the memory budget: forget the held frames the pass over the candidates so far
+    drops (should a later, sharper frame change that, the driver decodes them again), then
+    write the oldest until the rest fits. Returns the bytes still held."""
+    keep = _own_pass(candidates, thumbs, config, known)
+    kept = [h for h in held if keep[h[0]]]
+    held.clear()
+    held.extend(kept)
+    total = sum(f.nbytes for _, _, f in held)
+    while held and total > hold_bytes // 2:
+        _, name, frame = held.popleft()
+        total -= frame.nbytes
+        write_bytes(images_dir / name, _encode(frame, config))
+    return total
+
+
+def _write_held(
+    held: deque[tuple[int, str, np.ndarray]],
+    candidates: list[Candidate],
+    thumbs: list[np.ndarray],
+    images_dir: Path,
+    config: FrameFilterConfig,
+    known: dict[tuple[int, int], float | None],
+) -> list[tuple[int, int, float | None]]:
+    """Run the near-duplicate pass over this video's candidates and write the held frames it
+    keeps (temp file + rename, no fsync per frame: it cost as much as the filters together;
+    the driver flushes once before it records the video as finished). Returns the SSIMs
+    computed for this video, for the global pass to reuse."""
+    if held:
+        keep = _own_pass(candidates, thumbs, config, known)
+        for pos, name, frame in held:
+            if keep[pos]:
+                write_bytes(images_dir / name, _encode(frame, config))
+    return [(a, b, v) for (a, b), v in sorted(known.items())]
+
+
+def write_frames_again(
+    video_path: Path, wanted: dict[int, Path], config: FrameFilterConfig
+) -> list[int]:
+    """Decode ``video_path`` again and write the frames ``wanted`` (grab index -> file), the
+    same bytes the first pass would have written; returns the indices it could not produce."""
+    if not wanted:
+        return []
+    cap = open_capture(video_path) if video_path.is_file() else None
+    try:
+        if cap is None or not cap.isOpened():
+            return sorted(wanted)
+        index = -1
+        last = max(wanted)
+        done: set[int] = set()
+        while index < last and cap.grab():
+            index += 1
+            if index in wanted:
+                ok, frame = cap.retrieve()
+                if ok and frame is not None:
+                    write_bytes(wanted[index], _encode(frame, config))
+                    done.add(index)
+        return sorted(set(wanted) - done)
+    finally:
+        if cap is not None:
+            cap.release()

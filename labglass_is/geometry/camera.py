@@ -6,15 +6,14 @@ frame: ``X_base = T_base_cam @ [X_cam, 1]``.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ..errors import LabglassError
+from ..userfiles import parse_json, parse_yaml, read_json_text
 
 
 @dataclass(frozen=True)
@@ -462,20 +461,18 @@ def load_intrinsics(path: str | Path, *, stream: str | None = None) -> Intrinsic
     one with ``stream`` (default: ``color`` if present, else the only one).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LabglassError("intrinsics file not found", path=p) from None
+    if not p.exists():
+        raise LabglassError("intrinsics file not found", path=p)
+    text = read_json_text(p)
     try:
         if p.suffix.lower() == ".json":
-            doc = json.loads(text)
+            doc = parse_json(text, p)
         else:
             # OpenCV FileStorage YAML starts with a %YAML:1.0 directive PyYAML rejects.
-            doc = yaml.safe_load(
-                "\n".join(ln for ln in text.splitlines() if not ln.startswith("%YAML"))
-            )
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise LabglassError(f"cannot parse intrinsics ({exc.__class__.__name__})", path=p) from None
+            lines = (ln for ln in text.splitlines() if not ln.startswith("%YAML"))
+            doc = parse_yaml("\n".join(lines), p)
+    except LabglassError as exc:
+        raise LabglassError(f"cannot parse intrinsics ({exc.message})", path=p) from None
     if not isinstance(doc, dict):
         raise LabglassError("intrinsics file must hold a mapping", path=p)
     record = "intrinsics"

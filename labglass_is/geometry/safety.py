@@ -19,6 +19,7 @@ import yaml
 from ..atomic import atomic_path, write_text
 from ..errors import LabglassError
 from ..taxonomy import Taxonomy, default_taxonomy
+from ..userfiles import read_json, read_yaml
 
 #: The authors' robot code adds one fixed 10 x 10 x 20 cm box for every object
 #: (docs/authors_code.md §5).
@@ -230,15 +231,9 @@ def read_planning_scene(path: str | Path) -> list[SafetyBox]:
     """Boxes back from a planning scene written by :func:`write_planning_scene` (or any
     PlanningScene diff with BOX primitives)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-        doc = json.loads(text) if p.suffix.lower() == ".json" else yaml.safe_load(text)
-    except FileNotFoundError:
-        raise LabglassError("planning scene not found", path=p) from None
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise LabglassError(
-            f"cannot parse planning scene ({exc.__class__.__name__})", path=p
-        ) from None
+    if not p.exists():
+        raise LabglassError("planning scene not found", path=p)
+    doc = read_json(p) if p.suffix.lower() == ".json" else read_yaml(p)
     try:
         objects = doc["world"]["collision_objects"]
     except (TypeError, KeyError):

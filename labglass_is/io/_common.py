@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import json
 import math
 import os
 from collections import Counter
@@ -13,10 +12,22 @@ from typing import Any
 
 import numpy as np
 
-from .. import masks
+from .. import limits, masks
 from ..dataset import Dataset, Image
 from ..errors import LabglassError
 from ..label_map import IGNORE_ALL_ID, IGNORE_LABEL
+
+# the one way user JSON/YAML files are read; here for the readers, in the core for the rest
+from ..userfiles import (  # noqa: F401  (re-exported)
+    decode_utf8,
+    json_depth,
+    parse_json,
+    read_json,
+    read_json_text,
+    read_user_bytes,
+    read_yaml,
+)
+from . import image_files
 
 #: A reader's output: the dataset on its source's labels, and counters of what it could not
 #: represent (e.g. ``non_area_shapes_skipped``), which the conversion report shows.
@@ -25,6 +36,17 @@ Notes = Counter
 _NUM = (int, float)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+
+
+class RecordError(LabglassError):
+    """A bad value in one record; ``code`` is the validation finding it stands for, so that
+    ``labglass validate`` can report it and go on while every other command stops on it."""
+
+    def __init__(
+        self, message: str, *, code: str, path: str | Path | None, record: str | None
+    ) -> None:
+        super().__init__(message, path=path, record=record)
+        self.code = code
 
 
 @dataclass
@@ -37,59 +59,136 @@ class WriteReport:
     notes: list[str] = field(default_factory=list)
 
 
-def read_json(path: Path) -> Any:
-    """Parse a JSON file; every failure is one :class:`LabglassError` naming the file."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LabglassError("file not found", path=path) from None
-    except UnicodeDecodeError:
-        raise LabglassError("not UTF-8 text", path=path) from None
-    except IsADirectoryError:
-        raise LabglassError("is a directory, expected a JSON file", path=path) from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise LabglassError(
-            f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})", path=path
-        ) from None
+def _json_type(v: Any) -> str:
+    if isinstance(v, dict):
+        return "an object"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, str):
+        return "a string"
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "a boolean"
+    return "a number"
 
 
 def number(v: Any, path: Path, rec: str, what: str) -> float:
     """A finite JSON number (bools and strings refused, as they are always a mistake here)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise LabglassError(
-            f"{what} must be a number, got {type(v).__name__} {str(v)[:20]!r}",
+        raise RecordError(
+            f"{what} must be a number, got {_json_type(v)} {str(v)[:20]!r}",
+            code="invalid_number",
             path=path,
             record=rec,
         )
-    if not math.isfinite(v):
-        raise LabglassError(f"{what} must be finite, got {v}", path=path, record=rec)
-    return float(v)
+    try:
+        x = float(v)
+    except OverflowError:  # an int beyond float range
+        x = math.inf
+    if not math.isfinite(x):
+        raise RecordError(
+            f"{what} must be finite, got {str(v)[:20]}",
+            code="invalid_number",
+            path=path,
+            record=rec,
+        )
+    return x
 
 
 def positive_int(v: Any, path: Path, rec: str, what: str) -> int:
     x = number(v, path, rec, what)
     if x <= 0 or x != int(x):
-        raise LabglassError(f"{what} must be a positive integer, got {v}", path=path, record=rec)
+        raise RecordError(
+            f"{what} must be a positive integer, got {v}",
+            code="invalid_number",
+            path=path,
+            record=rec,
+        )
     return int(x)
 
 
+def check_dims(width: int, height: int, path: Path | str, rec: str) -> None:
+    """:func:`labglass_is.limits.check_image_size` as a record error (code ``image_too_large``)."""
+    try:
+        limits.check_image_size(width, height, path=path, record=rec)
+    except LabglassError as exc:
+        raise RecordError(exc.message, code="image_too_large", path=path, record=rec) from None
+
+
+def flag01(v: Any, path: Path, rec: str, what: str) -> bool:
+    """A COCO 0/1 flag (``iscrowd``, ``ignore``); ``true``/``false`` accepted, nothing else."""
+    if v is True or v is False:
+        return v
+    if type(v) in _NUM and v in (0, 1):
+        return bool(v)
+    raise RecordError(
+        f"{what} must be 0 or 1, got {str(v)[:20]!r}", code="invalid_flag", path=path, record=rec
+    )
+
+
+def check_vertices(pts: np.ndarray, width: int, height: int, path: Path, rec: str) -> None:
+    """Refuse vertices that are not finite or lie more than
+    :data:`~labglass_is.limits.COORDINATE_MARGIN` image sizes outside the image.
+
+    One min/max pass per coordinate: NaN fails every comparison, so it is caught by the same
+    test as a far-off vertex. Vertices outside the image but within the margin are kept (the
+    rasteriser clips them; writers that clip count it).
+    """
+    if pts.size == 0:
+        return
+    m = limits.COORDINATE_MARGIN
+    side = min(width, height)
+    # one min and max over all values settles the usual case (every vertex near the image)
+    if pts.min() >= -m * side and pts.max() <= (1 + m) * side:
+        return
+    lo = pts.min(axis=0)
+    hi = pts.max(axis=0)
+    mx, my = m * width, m * height
+    if lo[0] >= -mx and lo[1] >= -my and hi[0] <= width + mx and hi[1] <= height + my:
+        return
+    if not np.isfinite(pts).all():
+        raise RecordError(
+            "a vertex is not a finite number", code="invalid_coordinates", path=path, record=rec
+        )
+    far = np.max(np.maximum.reduce([-pts[:, 0], -pts[:, 1], pts[:, 0] - width, pts[:, 1] - height]))
+    raise RecordError(
+        f"a vertex lies {far:.6g} px outside the {width}x{height} image (more than "
+        f"{limits.COORDINATE_MARGIN:g} image size(s) away): not a coordinate of this image",
+        code="coordinates_out_of_bounds",
+        path=path,
+        record=rec,
+    )
+
+
 def points_array(v: Any, path: Path, rec: str) -> np.ndarray:
-    """``[[x, y], ...]`` -> (N, 2) float array, refusing anything that is not numbers."""
+    """``[[x, y], ...]`` -> (N, 2) float array, refusing anything that is not finite numbers."""
     if not isinstance(v, list):
-        raise LabglassError(f"points must be a list, got {type(v).__name__}", path=path, record=rec)
+        raise RecordError(
+            f"points must be a list, got {_json_type(v)}",
+            code="invalid_coordinates",
+            path=path,
+            record=rec,
+        )
     # fast path: exact int/float pairs (bool is a subclass of int, hence the type() test)
     if all(
         type(p) is list and len(p) == 2 and type(p[0]) in _NUM and type(p[1]) in _NUM for p in v
     ):
-        arr = np.array(v, dtype=np.float64).reshape(-1, 2)
+        try:
+            arr = np.array(v, dtype=np.float64).reshape(-1, 2)
+        except OverflowError:  # an int beyond float range: the slow path names it
+            arr = np.full((1, 2), np.nan)
         if np.isfinite(arr).all():
             return arr
     out = np.empty((len(v), 2), dtype=np.float64)
     for k, p in enumerate(v):
         if not isinstance(p, (list, tuple)) or len(p) != 2:
-            raise LabglassError(f"point {k} is not an [x, y] pair", path=path, record=rec)
+            raise RecordError(
+                f"point {k} is not an [x, y] pair",
+                code="invalid_coordinates",
+                path=path,
+                record=rec,
+            )
         out[k, 0] = number(p[0], path, rec, f"point {k} x")
         out[k, 1] = number(p[1], path, rec, f"point {k} y")
     return out
@@ -132,55 +231,24 @@ def rel_posix(path: Path | str, root: Path | str) -> str:
     return rel.replace(os.sep, "/")
 
 
-#: The EXIF tag that says how the stored pixels are to be turned for display.
-EXIF_ORIENTATION = 0x0112
-#: Orientations that turn the picture by 90 degrees, so the displayed width is the stored height.
-TRANSPOSING_ORIENTATIONS = (5, 6, 7, 8)
+# The image functions live in image_files (checked before anything is decoded); these names
+# stay here for the readers and writers that import them from _common.
+EXIF_ORIENTATION = image_files.EXIF_ORIENTATION
+TRANSPOSING_ORIENTATIONS = image_files.TRANSPOSING_ORIENTATIONS
+ImageProbe = image_files.ImageProbe
+displayed_image_bytes = image_files.displayed_image_bytes
 
 
-@dataclass(frozen=True)
-class ImageProbe:
-    """An image file's stored pixel size and its EXIF orientation (1 when it has none)."""
-
-    stored_width: int
-    stored_height: int
-    orientation: int = 1
-
-    @property
-    def size(self) -> tuple[int, int]:
-        """(width, height) as displayed: what annotation tools, browsers, OpenCV's ``imread``
-        and Ultralytics place labels in (EXIF orientation applied)."""
-        if self.orientation in TRANSPOSING_ORIENTATIONS:
-            return self.stored_height, self.stored_width
-        return self.stored_width, self.stored_height
-
-    @property
-    def turned(self) -> bool:
-        return self.size != (self.stored_width, self.stored_height)
-
-
-def _orientation(im: Any) -> int:
-    try:
-        value = im.getexif().get(EXIF_ORIENTATION, 1)
-    except (OSError, ValueError, SyntaxError, TypeError, KeyError):
-        return 1  # a broken EXIF block: the pixels are shown as stored
-    return int(value) if isinstance(value, int) and 1 <= value <= 8 else 1
-
-
-def probe_image(path: Path, *, decode: bool = False) -> ImageProbe:
+def probe_image(path: Path, *, decode: bool = False, record: str | None = None) -> ImageProbe:
     """Stored size and orientation of an image file; ``decode`` also decodes the pixels (to
-    catch truncated files). Raises PIL's OSError/ValueError/SyntaxError on unreadable files."""
-    from PIL import Image as PILImage
-
-    with PILImage.open(path) as im:
-        probe = ImageProbe(int(im.size[0]), int(im.size[1]), _orientation(im))
-        if decode:
-            im.load()
-    return probe
+    catch truncated files). Raises :class:`~labglass_is.io.image_files.ImageFileError` (a
+    ``ValueError``) on a file that is no image, is too large or cannot be read."""
+    return image_files.probe_image_file(path, record=record, decode=decode)
 
 
 def image_size(path: Path) -> tuple[int, int] | None:
-    """(width, height) *as displayed* (EXIF orientation applied), or None if unreadable.
+    """(width, height) *as displayed* (EXIF orientation applied), or None if missing or
+    unreadable; a file beyond the size limits raises (it must not be mistaken for a missing one).
 
     A phone photo is often stored landscape with orientation 6 and shown portrait; every tool
     that draws labels on it (and Ultralytics, which checks labels against ``exif_size``) uses
@@ -188,31 +256,10 @@ def image_size(path: Path) -> tuple[int, int] | None:
     """
     try:
         return probe_image(path).size
-    except (OSError, ValueError, SyntaxError):
+    except image_files.ImageTooLargeError:
+        raise
+    except image_files.ImageFileError:
         return None
-
-
-def displayed_image_bytes(data: bytes) -> tuple[bytes, bool]:
-    """The image with its EXIF orientation applied to the pixels, and whether it changed.
-
-    Embedded image data is decoded without looking at EXIF (labelme checks ``imageHeight``
-    against the decoded size), so a turned image is stored turned, as labelme itself does:
-    re-encoded as JPEG at quality 95, or PNG where there is alpha. Unturned bytes stay as they
-    are.
-    """
-    from PIL import Image as PILImage
-    from PIL import ImageOps
-
-    with PILImage.open(io.BytesIO(data)) as im:
-        if _orientation(im) == 1:
-            return data, False
-        turned = ImageOps.exif_transpose(im)
-        buf = io.BytesIO()
-        if "A" in turned.mode:
-            turned.save(buf, format="PNG")
-        else:
-            turned.convert("RGB").save(buf, format="JPEG", quality=95)
-    return buf.getvalue(), True
 
 
 def png_bytes(mask: np.ndarray) -> bytes:
@@ -226,23 +273,29 @@ def png_bytes(mask: np.ndarray) -> bytes:
 
 
 def decode_image_bytes(data: bytes, path: Path, rec: str) -> np.ndarray:
-    """Decode image bytes (PNG/JPEG) to an array; grey or RGB(A) as stored."""
-    from PIL import Image as PILImage
-
-    try:
-        with PILImage.open(io.BytesIO(data)) as im:
-            return np.array(im)
-    except (OSError, ValueError):
-        raise LabglassError(
-            "embedded image data cannot be decoded", path=path, record=rec
-        ) from None
+    """Decode image bytes (e.g. a labelme mask shape) to an array; grey or RGB(A) as stored.
+    Refused (one line naming ``path`` and ``rec``) unless they are an image within the limits."""
+    return image_files.decode_image_bytes(data, path=path, record=rec)
 
 
-def image_source(img: Image, image_root: Path | None) -> Path | None:
-    """The image file to copy: ``image_root/file_name`` if a root is given, else where the
-    reader found it, else None."""
+def image_source(
+    img: Image,
+    image_root: Path | None,
+    *,
+    allow_outside: bool = False,
+    annotation: Path | str | None = None,
+) -> Path | None:
+    """The image file to copy: ``image_root/file_name`` if a root is given (refused if that
+    leaves the root, unless ``allow_outside``), else where the reader found it (checked by the
+    reader), else None."""
     if image_root is not None:
-        return Path(image_root) / img.file_name
+        return image_files.resolve_image_path(
+            image_root,
+            img.file_name,
+            allow_outside=allow_outside,
+            annotation=annotation,
+            record=f"image {img.id} ({img.file_name})",
+        )
     return img.source_image
 
 

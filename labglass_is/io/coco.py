@@ -18,7 +18,6 @@ folded back into the one region they stand for (docs/conventions.md).
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from pathlib import Path
@@ -31,16 +30,16 @@ from ..atomic import write_json
 from ..dataset import IGNORE_ALL_ID, Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
 from ..label_map import coco_categories
+from ..masks import rle_counts_problem, rle_run_lengths
+from ._common import RecordError, check_dims, check_vertices, flag01, number, read_json
+
+__all__ = ["rle_counts_problem", "rle_run_lengths"]  # re-exported: their home is masks
 
 
 def _num(v: Any, path: Path, rec: str, what: str) -> float:
-    if type(v) is float or type(v) is int:  # the common case, without isinstance's generality
-        return float(v)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise LabglassError(
-            f"{what} must be a number, got {type(v).__name__}", path=path, record=rec
-        )
-    return float(v)
+    if type(v) is float and math.isfinite(v):  # the common case, without isinstance's generality
+        return v
+    return number(v, path, rec, what)
 
 
 def _int(v: Any, path: Path, rec: str, what: str) -> int:
@@ -52,7 +51,12 @@ def _int(v: Any, path: Path, rec: str, what: str) -> int:
         or not math.isfinite(v)
         or float(v) != int(v)
     ):
-        raise LabglassError(f"{what} must be an integer, got {v!r}", path=path, record=rec)
+        raise RecordError(
+            f"{what} must be an integer, got {repr(v)[:20]}",
+            code="invalid_number",
+            path=path,
+            record=rec,
+        )
     return int(v)
 
 
@@ -60,59 +64,20 @@ def _bbox(v: Any, path: Path, rec: str) -> list[float] | None:
     if v is None:
         return None
     if not isinstance(v, list) or len(v) != 4:
-        raise LabglassError("bbox must be [x, y, w, h]", path=path, record=rec)
-    if all(type(x) is float or type(x) is int for x in v):
-        return [float(x) for x in v]
+        raise RecordError("bbox must be [x, y, w, h]", code="invalid_bbox", path=path, record=rec)
     return [_num(x, path, rec, "bbox value") for x in v]
 
 
-def rle_run_lengths(counts: str) -> np.ndarray:
-    """Decode COCO's compressed RLE string into run lengths (pycocotools ``rleFrString``).
-
-    Raises ValueError on characters outside the alphabet or a truncated last value.
-    """
-    raw = np.frombuffer(counts.encode("ascii"), dtype=np.uint8).astype(np.int64) - 48
-    if raw.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    if raw.min() < 0 or raw.max() > 63:
-        raise ValueError("character outside the RLE alphabet")
-    more = (raw & 0x20) != 0
-    if more[-1]:
-        raise ValueError("truncated last run")
-    ends = np.flatnonzero(~more)
-    starts = np.concatenate(([0], ends[:-1] + 1))
-    lengths = ends - starts + 1
-    if lengths.max() > 12:
-        raise ValueError("run value too long")
-    within = np.arange(raw.size) - np.repeat(starts, lengths)
-    vals = np.add.reduceat((raw & 0x1F) << (5 * within), starts)
-    negative = (raw[ends] & 0x10) != 0
-    vals = np.where(negative, vals - (np.int64(1) << (5 * lengths)), vals)
-    # entries from index 3 on are deltas against the entry two before
-    out = vals.copy()
-    if out.size > 3:
-        odd = out[1::2]
-        out[1::2] = np.cumsum(odd)
-        even_tail = out[2::2]
-        out[2::2] = np.cumsum(even_tail)
-    return out
+def _area(v: Any, path: Path, rec: str) -> float:
+    area = _num(v, path, rec, "area")
+    if area < 0:
+        raise RecordError(
+            f"area must not be negative, got {area:g}", code="negative_area", path=path, record=rec
+        )
+    return area
 
 
-def rle_counts_problem(counts: str, h: int, w: int) -> str | None:
-    """Why a compressed RLE string is not a valid ``h`` x ``w`` mask, or None when it is."""
-    try:
-        runs = rle_run_lengths(counts)
-    except (ValueError, UnicodeEncodeError) as exc:
-        return f"undecodable RLE counts ({exc})"
-    if runs.size and runs.min() < 0:
-        return "undecodable RLE counts (negative run length)"
-    total = int(runs.sum())
-    if total != h * w:
-        return f"RLE runs cover {total} pixels, the image has {h}x{w} = {h * w}"
-    return None
-
-
-def _parse_polygon(seg: list, path: Path, rec: str, strict: bool) -> dict[str, Any]:
+def _parse_polygon(seg: list, path: Path, rec: str, strict: bool, h: int, w: int) -> dict[str, Any]:
     if not seg:
         raise LabglassError("empty segmentation list", path=path, record=rec)
     polys = []
@@ -136,41 +101,32 @@ def _parse_polygon(seg: list, path: Path, rec: str, strict: bool) -> dict[str, A
             kind not in "iuf"
             or not (arr.ndim == 1 or (arr.ndim == 2 and arr.shape[1] == 2))
             or type(part[0]) is bool
-            or (kind == "f" and not np.isfinite(arr).all())
         ):
-            raise LabglassError(
+            raise RecordError(
                 f"polygon part {k} has a coordinate that is not a finite number",
+                code="invalid_coordinates",
                 path=path,
                 record=rec,
             )
-        polys.append(arr.astype(np.float64, copy=False).reshape(-1, 2))
+        pts = arr.astype(np.float64, copy=False).reshape(-1, 2)
+        # NaN, inf and far-off vertices: pycocotools would allocate by the coordinate span
+        check_vertices(pts, w, h, path, f"{rec}, polygon part {k}")
+        polys.append(pts)
     return {"polygons": polys}
 
 
 def _parse_rle(seg: dict, path: Path, rec: str, h: int, w: int) -> dict[str, Any]:
     if "counts" not in seg or "size" not in seg:
-        raise LabglassError("RLE needs 'counts' and 'size'", path=path, record=rec)
-    size, counts = seg["size"], seg["counts"]
-    if not (isinstance(size, list) and len(size) == 2):
-        raise LabglassError("RLE 'size' must be [height, width]", path=path, record=rec)
-    if [_int(size[0], path, rec, "RLE height"), _int(size[1], path, rec, "RLE width")] != [h, w]:
-        raise LabglassError(
-            f"RLE size {size} disagrees with image size [{h}, {w}]", path=path, record=rec
+        raise RecordError(
+            "RLE needs 'counts' and 'size'", code="invalid_rle", path=path, record=rec
         )
-    if isinstance(counts, str):
-        problem = rle_counts_problem(counts, h, w)
-        if problem:
-            raise LabglassError(problem, path=path, record=rec)
-        return {"rle": {"size": [h, w], "counts": counts}}
-    if isinstance(counts, list):
-        runs = np.asarray(counts) if counts else np.zeros(0, dtype=np.int64)
-        ok = runs.ndim == 1 and runs.dtype.kind in "iu" and (runs.size == 0 or runs.min() >= 0)
-        if not ok or int(runs.sum()) != h * w:
-            raise LabglassError(
-                "uncompressed RLE counts do not cover the image", path=path, record=rec
-            )
-        return {"rle": masks.uncompressed_to_rle({"size": [h, w], "counts": counts})}
-    raise LabglassError("undecodable RLE 'counts'", path=path, record=rec)
+    problem = masks.rle_problem(seg, h, w)
+    if problem:
+        code = "rle_size_mismatch" if problem.startswith("RLE size") else "invalid_rle"
+        raise RecordError(problem, code=code, path=path, record=rec)
+    if isinstance(seg["counts"], list):
+        return {"rle": masks.uncompressed_to_rle({"size": [h, w], "counts": seg["counts"]})}
+    return {"rle": {"size": [h, w], "counts": seg["counts"]}}
 
 
 def _parse_segmentation(
@@ -179,10 +135,15 @@ def _parse_segmentation(
     if isinstance(seg, list) and not seg and has_bbox:
         return {}  # box-only: the bbox is the whole annotation
     if isinstance(seg, list):
-        return _parse_polygon(seg, path, rec, strict)
+        return _parse_polygon(seg, path, rec, strict, h, w)
     if isinstance(seg, dict):
         return _parse_rle(seg, path, rec, h, w)
-    raise LabglassError("segmentation must be a polygon list or an RLE dict", path=path, record=rec)
+    raise RecordError(
+        "segmentation must be a polygon list or an RLE dict",
+        code="invalid_segmentation",
+        path=path,
+        record=rec,
+    )
 
 
 def check_coco_layout(doc: Any, path: Path) -> None:
@@ -195,13 +156,21 @@ def check_coco_layout(doc: Any, path: Path) -> None:
 
 
 def dataset_from_coco(
-    doc: Any, path: str | Path = "<coco>", *, strict: bool = True, notes: Counter | None = None
+    doc: Any,
+    path: str | Path = "<coco>",
+    *,
+    strict: bool = True,
+    notes: Counter | None = None,
+    problems: list[RecordError] | None = None,
 ) -> Dataset:
     """Build the canonical dataset from a parsed COCO instances document.
 
     ``strict=False`` (used by validation) keeps polygon parts with fewer than 3 vertices, so
     they can be reported as findings instead of stopping the read. ``notes`` receives what was
-    read differently from how it is stored (see the module docstring).
+    read differently from how it is stored (see the module docstring). With ``problems`` (also
+    validation's), an annotation with a bad value (:class:`~labglass_is.io._common.RecordError`:
+    coordinates, RLE, flags, area) is left out and its error appended there, instead of
+    stopping the read; every value is checked either way, before any of it is rasterised.
     """
     path = Path(path)
     notes = Counter() if notes is None else notes
@@ -220,6 +189,9 @@ def dataset_from_coco(
         h = _int(im["height"], path, rec, "height")
         if w <= 0 or h <= 0:
             raise LabglassError(f"non-positive image size {w}x{h}", path=path, record=rec)
+        check_dims(w, h, path, rec)
+        if not isinstance(im["file_name"], str) or not im["file_name"]:
+            raise LabglassError("file_name must be a non-empty string", path=path, record=rec)
         if iid in images:
             raise LabglassError(f"duplicate image id {iid}", path=path, record=rec)
         attrs = {
@@ -229,60 +201,21 @@ def dataset_from_coco(
         }
         images[iid] = Image(
             id=iid,
-            file_name=str(im["file_name"]),
+            file_name=im["file_name"],
             width=w,
             height=h,
-            provenance=Provenance.from_dict(im.get("labglass_provenance")),
+            provenance=_provenance(im.get("labglass_provenance"), path, rec),
             attributes=attrs,
         )
     seen_ann: set[int] = set()
     for i, ann in enumerate(doc["annotations"]):
-        rec = f"annotations[{i}]"
-        if not isinstance(ann, dict):
-            raise LabglassError("annotation entry is not an object", path=path, record=rec)
-        for key in ("image_id", "category_id", "segmentation"):
-            if key not in ann:
-                raise LabglassError(f"missing '{key}'", path=path, record=rec)
-        if "id" in ann:
-            aid = _int(ann["id"], path, rec, "id")
-            rec = f"annotations[{i}] (id {aid})"
-            if aid in seen_ann:
-                raise LabglassError(f"duplicate annotation id {aid}", path=path, record=rec)
-            seen_ann.add(aid)
-        else:
-            aid = None
-        iid = _int(ann["image_id"], path, rec, "image_id")
-        if iid not in images:
-            raise LabglassError(f"unknown image_id {iid}", path=path, record=rec)
-        raw_cid = _int(ann["category_id"], path, rec, "category_id")
-        if raw_cid not in id_map:
-            raise LabglassError(f"unknown category_id {raw_cid}", path=path, record=rec)
-        cid = id_map[raw_cid]
-        if cid is None:
-            notes["background_annotations_dropped"] += 1
+        if problems is None:
+            _read_annotation(ann, i, path, images, id_map, seen_ann, strict, notes)
             continue
-        img = images[iid]
-        has_bbox = ann.get("bbox") is not None
-        seg = _parse_segmentation(
-            ann["segmentation"], path, rec, img.height, img.width, strict, has_bbox
-        )
-        if not seg:
-            notes["box_only_instances"] += 1
-        attrs = dict(ann.get("attributes", {})) if isinstance(ann.get("attributes"), dict) else {}
-        img.instances.append(
-            Instance(
-                category_id=cid,
-                iscrowd=bool(ann.get("iscrowd", 0)),
-                ignore=bool(ann.get("ignore", 0)),
-                id=aid,
-                score=float(ann["score"]) if "score" in ann else None,
-                source_area=_num(ann["area"], path, rec, "area") if "area" in ann else None,
-                source_bbox=_bbox(ann.get("bbox"), path, rec),
-                attributes=attrs,
-                source_ref=rec,
-                **seg,
-            )
-        )
+        try:
+            _read_annotation(ann, i, path, images, id_map, seen_ann, strict, notes)
+        except RecordError as exc:
+            problems.append(exc)
     low = min(seen_ann, default=1)
     if low < 1:
         # COCOeval keeps a match as the GT's id and reads 0 as "unmatched": a GT with id 0
@@ -297,6 +230,74 @@ def dataset_from_coco(
         _fold_ignore_copies(img, notes)
     info = doc.get("info", {}) if isinstance(doc.get("info"), dict) else {}
     return Dataset(images=list(images.values()), taxonomy=taxonomy, info=dict(info))
+
+
+def _provenance(d: Any, path: Path, rec: str) -> Provenance:
+    if d is not None and not isinstance(d, dict):
+        raise LabglassError("labglass_provenance must be an object", path=path, record=rec)
+    try:
+        return Provenance.from_dict(d)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise LabglassError(f"bad labglass_provenance ({exc})", path=path, record=rec) from None
+
+
+def _read_annotation(
+    ann: Any,
+    i: int,
+    path: Path,
+    images: dict[int, Image],
+    id_map: dict[int, int | None],
+    seen_ann: set[int],
+    strict: bool,
+    notes: Counter,
+) -> None:
+    """Check one annotation record and append its instance to its image."""
+    rec = f"annotations[{i}]"
+    if not isinstance(ann, dict):
+        raise LabglassError("annotation entry is not an object", path=path, record=rec)
+    for key in ("image_id", "category_id", "segmentation"):
+        if key not in ann:
+            raise LabglassError(f"missing '{key}'", path=path, record=rec)
+    if "id" in ann:
+        aid = _int(ann["id"], path, rec, "id")
+        rec = f"annotations[{i}] (id {aid})"
+        if aid in seen_ann:
+            raise LabglassError(f"duplicate annotation id {aid}", path=path, record=rec)
+        seen_ann.add(aid)
+    else:
+        aid = None
+    iid = _int(ann["image_id"], path, rec, "image_id")
+    if iid not in images:
+        raise LabglassError(f"unknown image_id {iid}", path=path, record=rec)
+    raw_cid = _int(ann["category_id"], path, rec, "category_id")
+    if raw_cid not in id_map:
+        raise LabglassError(f"unknown category_id {raw_cid}", path=path, record=rec)
+    cid = id_map[raw_cid]
+    if cid is None:
+        notes["background_annotations_dropped"] += 1
+        return
+    img = images[iid]
+    has_bbox = ann.get("bbox") is not None
+    seg = _parse_segmentation(
+        ann["segmentation"], path, rec, img.height, img.width, strict, has_bbox
+    )
+    if not seg:
+        notes["box_only_instances"] += 1
+    attrs = dict(ann["attributes"]) if isinstance(ann.get("attributes"), dict) else {}
+    img.instances.append(
+        Instance(
+            category_id=cid,
+            iscrowd=flag01(ann.get("iscrowd", 0), path, rec, "iscrowd"),
+            ignore=flag01(ann.get("ignore", 0), path, rec, "ignore"),
+            id=aid,
+            score=_num(ann["score"], path, rec, "score") if "score" in ann else None,
+            source_area=_area(ann["area"], path, rec) if "area" in ann else None,
+            source_bbox=_bbox(ann.get("bbox"), path, rec),
+            attributes=attrs,
+            source_ref=rec,
+            **seg,
+        )
+    )
 
 
 def _fold_ignore_copies(img: Image, notes: Counter) -> None:
@@ -320,17 +321,7 @@ def _fold_ignore_copies(img: Image, notes: Counter) -> None:
 def read_coco(path: str | Path, notes: Counter | None = None) -> Dataset:
     """Read a COCO instances file; LabglassError naming the file (and record) when it is bad."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LabglassError("file not found", path=path) from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise LabglassError(
-            f"not valid JSON (line {exc.lineno}, column {exc.colno})", path=path
-        ) from None
-    return dataset_from_coco(doc, path, notes=notes)
+    return dataset_from_coco(read_json(path, expect=dict), path, notes=notes)
 
 
 def dataset_to_coco(ds: Dataset) -> dict[str, Any]:

@@ -38,6 +38,7 @@ import xml.etree.ElementTree as ET
 from collections import Counter
 from pathlib import Path
 from typing import Any
+from xml.parsers import expat
 
 import numpy as np
 
@@ -51,7 +52,15 @@ from ..label_map import (
     public_attributes,
     source_taxonomy,
 )
-from ._common import Notes, WriteReport, parts_geometry, source_category
+from ._common import (
+    Notes,
+    WriteReport,
+    check_dims,
+    check_vertices,
+    parts_geometry,
+    read_user_bytes,
+    source_category,
+)
 
 AREA_TAGS = ("polygon", "box", "mask", "ellipse")
 NON_AREA_TAGS = ("polyline", "points", "cuboid", "skeleton", "tag")
@@ -121,6 +130,10 @@ def _points(s: str | None, path: Path, rec: str) -> np.ndarray:
     return arr
 
 
+def _rotation(el: ET.Element, path: Path, rec: str) -> float:
+    return _f(el, "rotation", path, rec) if el.get("rotation") else 0.0
+
+
 def _rotate(poly: np.ndarray, degrees: float) -> np.ndarray:
     if not degrees:
         return poly
@@ -143,21 +156,31 @@ def _geometry(
 ) -> tuple[Any, str]:
     tag = el.tag
     if tag == "polygon":
-        return _points(el.get("points"), path, rec), "poly"
+        poly = _points(el.get("points"), path, rec)
+        check_vertices(poly, w, h, path, rec)
+        return poly, "poly"
     if tag == "box":
         x0, y0 = _f(el, "xtl", path, rec), _f(el, "ytl", path, rec)
         x1, y1 = _f(el, "xbr", path, rec), _f(el, "ybr", path, rec)
         poly = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
-        return _rotate(poly, float(el.get("rotation", 0) or 0)), "poly"
+        check_vertices(poly, w, h, path, rec)
+        return _rotate(poly, _rotation(el, path, rec)), "poly"
     if tag == "ellipse":
         cx, cy = _f(el, "cx", path, rec), _f(el, "cy", path, rec)
         rx, ry = _f(el, "rx", path, rec), _f(el, "ry", path, rec)
-        return _ellipse(cx, cy, rx, ry, float(el.get("rotation", 0) or 0)), "poly"
+        if rx < 0 or ry < 0:
+            raise LabglassError("negative ellipse radius", path=path, record=rec)
+        corners = np.array([[cx - rx, cy - ry], [cx + rx, cy + ry]], dtype=np.float64)
+        check_vertices(corners, w, h, path, rec)
+        return _ellipse(cx, cy, rx, ry, _rotation(el, path, rec)), "poly"
     # mask
     left, top = int(_f(el, "left", path, rec)), int(_f(el, "top", path, rec))
     bw, bh = int(_f(el, "width", path, rec)), int(_f(el, "height", path, rec))
     if bw <= 0 or bh <= 0:
         raise LabglassError(f"mask box {bw}x{bh} is empty or negative", path=path, record=rec)
+    # the runs are expanded over the box: it must be of this image, and of an image's size
+    check_vertices(np.array([[left, top], [left + bw, top + bh]], float), w, h, path, rec)
+    check_dims(bw, bh, path, rec)
     try:
         counts = [int(c) for c in (el.get("rle") or "").replace(" ", "").split(",") if c != ""]
         if any(c < 0 for c in counts):
@@ -175,14 +198,63 @@ def _geometry(
     return full, "mask"
 
 
-def _parse_xml(path: Path) -> ET.Element:
+class _RootReached(Exception):
+    """Stops the declaration scan at the root element: nothing after it can declare."""
+
+
+def _refuse_declarations(data: bytes, path: Path) -> None:
+    """Refuse a DOCTYPE (and so any entity declaration) before the tree is built: an entity
+    that expands to gigabytes ("billion laughs") or names a file would reach the parser."""
+
+    def doctype(*_: Any) -> None:
+        raise LabglassError(
+            "XML with a DOCTYPE or entity declaration is refused (CVAT never writes one; "
+            "entities can expand without bound)",
+            path=path,
+        )
+
+    def root(*_: Any) -> None:
+        raise _RootReached
+
+    scan = expat.ParserCreate()
+    scan.StartDoctypeDeclHandler = doctype
+    scan.EntityDeclHandler = doctype
+    scan.StartElementHandler = root
     try:
-        return ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise LabglassError("file not found", path=path) from None
+        scan.Parse(data, True)
+    except (_RootReached, expat.ExpatError):
+        pass  # a syntax error is reported by the real parse, with its position
+    except (LookupError, ValueError) as exc:  # an encoding Python does not know
+        raise LabglassError(f"not readable XML ({exc})", path=path) from None
+
+
+def _xml_problem(data: bytes, exc: ET.ParseError) -> str:
+    """Why the parse failed, in words: expat's reason and position, and for an undeclared
+    encoding that is not UTF-8 the first bad byte."""
+    line, col = exc.position
+    reason = expat.ErrorString(exc.code) if isinstance(exc.code, int) else str(exc)
+    text = f"not well-formed XML (line {line}, column {col}: {reason})"
+    head = data[:200].lower()
+    if b"encoding=" not in head and not data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as bad:
+            text += (
+                f"; the file is not UTF-8 (byte 0x{data[bad.start]:02x} at offset {bad.start}) "
+                "and declares no other encoding"
+            )
+    return text
+
+
+def _parse_xml(path: Path) -> ET.Element:
+    data = read_user_bytes(path)
+    _refuse_declarations(data, path)
+    try:
+        return ET.fromstring(data)
     except ET.ParseError as exc:
-        line, col = exc.position
-        raise LabglassError(f"not well-formed XML (line {line}, column {col})", path=path) from None
+        raise LabglassError(_xml_problem(data, exc), path=path) from None
+    except (LookupError, ValueError) as exc:  # e.g. an encoding expat does not know
+        raise LabglassError(f"not readable XML ({exc})", path=path) from None
 
 
 def load_cvat(src: Path) -> tuple[Dataset, Notes]:
@@ -215,6 +287,7 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
         h = int(_f(im, "height", path, rec))
         if w <= 0 or h <= 0:
             raise LabglassError(f"non-positive image size {w}x{h}", path=path, record=rec)
+        check_dims(w, h, path, rec)
         iid = int(_f(im, "id", path, rec)) if im.get("id") is not None else k
         if iid in seen_ids:
             raise LabglassError(f"duplicate image id {iid}", path=path, record=rec)
@@ -255,7 +328,7 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
                 else:
                     g["attrs"].setdefault(ak, av)
             if gid not in (None, "", "0"):
-                g["attrs"]["group_id"] = int(gid) if gid.isdigit() else gid
+                g["attrs"]["group_id"] = int(gid) if gid.isascii() and gid.isdigit() else gid
         instances = []
         for g in groups.values():
             attrs = g["attrs"]
@@ -267,6 +340,12 @@ def load_cvat(src: Path) -> tuple[Dataset, Notes]:
             )
             geom_kw = parts_geometry(g["polys"], g["bitmaps"], h, w, notes)
             inst_id = attrs.pop("labglass_instance_id", None)
+            if inst_id not in (None, "") and not (inst_id.isascii() and inst_id.isdigit()):
+                raise LabglassError(
+                    f"labglass_instance_id must be an integer, got {inst_id[:20]!r}",
+                    path=path,
+                    record=g["rec"],
+                )
             instances.append(
                 Instance(
                     category_id=cid,

@@ -10,7 +10,6 @@ counts). ``labglass convert`` and ``labglass validate`` read and write only thro
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -19,7 +18,8 @@ from typing import Any, Literal
 from ..dataset import Dataset
 from ..errors import LabglassError
 from . import coco, cvat, labelme, labpics, mask_png, via, yolo_seg
-from ._common import Notes, WriteReport, without_box_only
+from ._common import Notes, WriteReport, read_json, without_box_only
+from .image_files import resolve_image_path
 from .options import (
     CocoReadOptions,
     CocoWriteOptions,
@@ -86,14 +86,16 @@ def _as_kwargs(options: ReadOptions | WriteOptions) -> dict[str, Any]:
     return {f.name: getattr(options, f.name) for f in fields(options)}
 
 
-def _read_coco(src: Path, *, images_dir: Path | None = None) -> tuple[Dataset, Notes]:
+def _read_coco(
+    src: Path, *, images_dir: Path | None = None, allow_outside_root: bool = False
+) -> tuple[Dataset, Notes]:
     if src.is_dir():
         cands = sorted(src.glob("*.json"))
         if len(cands) != 1:
             raise LabglassError("give the COCO JSON file itself", path=src)
         src = cands[0]
     ds, notes = coco.load_coco(src)
-    _locate_images(ds, images_dir)
+    _locate_images(ds, images_dir, src, allow_outside_root)
     return ds, notes
 
 
@@ -102,17 +104,29 @@ def _write_coco(ds: Dataset, dst: Path, *, indent: int | None = None) -> WriteRe
     return WriteReport(paths=[coco.write_coco(ds, path, indent=indent)])
 
 
-def _read_cvat(src: Path, *, images_dir: Path | None = None) -> tuple[Dataset, Notes]:
+def _read_cvat(
+    src: Path, *, images_dir: Path | None = None, allow_outside_root: bool = False
+) -> tuple[Dataset, Notes]:
     ds, notes = cvat.load_cvat(src)
-    _locate_images(ds, images_dir)
+    xml = src / "annotations.xml" if src.is_dir() else src
+    _locate_images(ds, images_dir, xml, allow_outside_root)
     return ds, notes
 
 
-def _locate_images(ds: Dataset, images_dir: Path | None) -> None:
-    # COCO and CVAT name images relative to a folder the file does not record
+def _locate_images(
+    ds: Dataset, images_dir: Path | None, annotation: Path, allow_outside_root: bool
+) -> None:
+    # COCO and CVAT name images relative to a folder the file does not record; a name that
+    # leads out of it (``..``, absolute, a symlink) is refused before any writer sees it
     if images_dir is not None:
         for img in ds.images:
-            img.source_image = Path(images_dir) / img.file_name
+            img.source_image = resolve_image_path(
+                images_dir,
+                img.file_name,
+                allow_outside=allow_outside_root,
+                annotation=annotation,
+                record=f"image {img.id} ({img.file_name})",
+            )
 
 
 FORMATS: dict[str, FormatSpec] = {
@@ -213,16 +227,41 @@ def read_dataset(
     return spec.reader(src, **_as_kwargs(opts))  # type: ignore[misc]
 
 
+#: formats whose output is a folder of many files, built whole beside ``dst`` (atomic_dir)
+FOLDER_FORMATS = frozenset({"labelme", "yolo_seg"})
+
+
 def write_dataset(
-    fmt: str, ds: Dataset, dst: str | Path, options: WriteOptions | None = None
+    fmt: str,
+    ds: Dataset,
+    dst: str | Path,
+    options: WriteOptions | None = None,
+    *,
+    overwrite: bool = False,
 ) -> WriteReport:
-    """Write ``ds`` to ``dst`` in format ``fmt`` (a name or alias); see :func:`read_dataset`."""
+    """Write ``ds`` to ``dst`` in format ``fmt`` (a name or alias); see :func:`read_dataset`.
+
+    A folder format (:data:`FOLDER_FORMATS`) is written into a hidden sibling of ``dst`` and
+    renamed into place when complete, so an error or a kill leaves no half dataset; an existing
+    non-empty ``dst`` is refused unless ``overwrite``, which replaces it whole. Single-file
+    formats replace their file atomically.
+    """
+    from ..atomic import atomic_dir, check_folder_target
+
     spec = get_format(fmt, need="write")
     opts = spec.checked_write_options(options)
     dropped = 0
     if not spec.holds_box_only:
         ds, dropped = without_box_only(ds)
-    rep = spec.writer(ds, Path(dst), **_as_kwargs(opts))  # type: ignore[misc]
+    dst = Path(dst)
+    if spec.name in FOLDER_FORMATS:
+        check_folder_target(dst, overwrite=overwrite)  # before any work
+        with atomic_dir(dst, overwrite=overwrite) as tmp:
+            rep = spec.writer(ds, tmp, **_as_kwargs(opts))  # type: ignore[misc]
+        # report where the files are now, not where they were built
+        rep.paths = [dst / Path(p).relative_to(tmp) for p in rep.paths]
+    else:
+        rep = spec.writer(ds, dst, **_as_kwargs(opts))  # type: ignore[misc]
     if dropped:
         rep.lossy["box_only_dropped"] += dropped
     return rep
@@ -269,12 +308,8 @@ def _holds_labpics(src: Path) -> bool:
 
 
 def _json_kind(path: Path) -> str:
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        raise LabglassError(
-            "cannot tell the format (unreadable JSON); " + NAME_IT, path=path
-        ) from None
+    # the reader's own message (not UTF-8 at byte N, line/column, too deep) says what is wrong
+    doc = read_json(path)
     if isinstance(doc, dict):
         if "annotations" in doc and "images" in doc:
             return "coco"

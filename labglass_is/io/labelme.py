@@ -27,13 +27,11 @@ import binascii
 import json
 import math
 import os
-import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from .. import masks
 from ..atomic import write_text
@@ -45,9 +43,12 @@ from ..label_map import (
     public_attributes,
     source_taxonomy,
 )
+from ..progress import Progress
 from ._common import (
     Notes,
     WriteReport,
+    check_dims,
+    check_vertices,
     common_root,
     decode_image_bytes,
     displayed_image_bytes,
@@ -63,6 +64,7 @@ from ._common import (
     source_category,
     without_box_only,
 )
+from .image_files import check_inside_root, probe_image_bytes, probe_image_file
 
 LABELME_VERSION = "5.4.1"
 AREA_SHAPES = ("polygon", "rectangle", "circle", "mask")
@@ -119,6 +121,7 @@ def _shape_parts(
     """(polygon, None) or (None, bitmap) for one area shape."""
     stype = shape.get("shape_type") or "polygon"
     pts = points_array(shape.get("points"), path, rec)
+    check_vertices(pts, w, h, path, rec)
     if stype == "polygon":
         return pts, None
     if stype == "rectangle":
@@ -140,11 +143,14 @@ def _read_one(
     doc = read_json(path)
     if not isinstance(doc, dict):
         raise LabglassError("top level must be a JSON object (a LabelMe file)", path=path)
+    if not isinstance(doc.get("shapes", []), list):
+        raise LabglassError("'shapes' must be a list", path=path)
     for key in ("shapes", "imageHeight", "imageWidth"):
         if key not in doc:
             raise LabglassError(f"missing '{key}' (not a LabelMe file?)", path=path)
     h = positive_int(doc["imageHeight"], path, "imageHeight", "imageHeight")
     w = positive_int(doc["imageWidth"], path, "imageWidth", "imageWidth")
+    check_dims(w, h, path, "imageWidth/imageHeight")
     image_path = doc.get("imagePath")
     if not isinstance(image_path, str) or not image_path:
         raise LabglassError("missing or empty 'imagePath'", path=path)
@@ -252,14 +258,16 @@ def _read_one(
 
 
 def load_labelme(
-    src: Path | list[Path], *, image_root: Path | None = None
+    src: Path | list[Path], *, image_root: Path | None = None, allow_outside_root: bool = False
 ) -> tuple[Dataset, Notes]:
     """Read LabelMe files onto their own label set (ids 1..N in first-seen order).
 
     ``src`` is a file, a list of files, or a folder (searched recursively, sorted). Image
     ``file_name`` values are relative to ``image_root`` (default: the folder, or the common
     folder of the files). Image ids come from ``labglass_image_id`` when every file has a
-    distinct one (files written by :func:`write_labelme`), else 1..N in file order.
+    distinct one (files written by :func:`write_labelme`), else 1..N in file order. An
+    ``imagePath`` that leads to a file outside ``image_root`` (``..``, an absolute path, a
+    symlink) is refused unless ``allow_outside_root``.
     """
     files = list_files(src, (".json",), "LabelMe JSON files")
     if image_root is None:
@@ -271,10 +279,16 @@ def load_labelme(
     notes: Notes = Counter()
     images: list[Image] = []
     wanted: list[int | None] = []
-    for f in tqdm(
-        files, desc="read labelme", unit="file", disable=not sys.stderr.isatty(), leave=False
-    ):
+    for f in Progress(len(files), "read labelme", unit="file", silent_if_quick=True).wrap(files):
         img, want = _read_one(f, image_root, labels, notes)
+        if img.source_image is not None:
+            check_inside_root(
+                img.source_image,
+                image_root,
+                allow_outside=allow_outside_root,
+                annotation=f,
+                record=f"imagePath ({img.file_name})",
+            )
         images.append(img)
         wanted.append(want)
     use_wanted = all(w is not None for w in wanted) and len(set(wanted)) == len(wanted)
@@ -377,6 +391,7 @@ def write_labelme(
     image_root: Path | None = None,
     embed_images: bool = False,
     rle_as: str = "mask",
+    allow_outside_root: bool = False,
 ) -> WriteReport:
     """Write one LabelMe JSON per image into ``out_dir``; returns the paths and what was lossy.
 
@@ -387,7 +402,9 @@ def write_labelme(
     is embedded all the same, and one that exists nowhere keeps its bare name as ``imagePath``
     and is counted (``images.missing``, lossy ``images_unresolved``). ``rle_as`` writes RLE
     instances as ``mask`` shapes or traced ``polygon`` outlines. Each file is written
-    atomically.
+    atomically. Before anything is written, ``image_root/file_name`` must stay inside
+    ``image_root`` (unless ``allow_outside_root``) and every image to embed must be an image
+    within the size limits (:mod:`~labglass_is.io.image_files`).
     """
     if rle_as not in ("mask", "polygon"):
         raise LabglassError(f"rle_as must be 'mask' or 'polygon', got {rle_as!r}")
@@ -406,19 +423,22 @@ def write_labelme(
                 record=f"image {img.id} ({img.file_name})",
             )
         targets[jp] = img.id
+        rec = f"image {img.id} ({img.file_name})"
+        src = image_source(img, image_root, allow_outside=allow_outside_root)
         if embed_images and img.image_bytes is None:
-            src = image_source(img, image_root)
             if src is None or not src.is_file():
                 raise LabglassError(
                     "cannot embed image: file not found (give the image folder)",
                     path=src,
-                    record=f"image {img.id} ({img.file_name})",
+                    record=rec,
                 )
-    for img in tqdm(
-        ds.images, desc="write labelme", unit="file", disable=not sys.stderr.isatty(), leave=False
-    ):
+            probe_image_file(src, record=rec, exif=False)
+        elif img.image_bytes is not None and (embed_images or src is None or not src.is_file()):
+            probe_image_bytes(img.image_bytes, record=f"{rec}, embedded image data", exif=False)
+    bar = Progress(len(ds.images), "write labelme", unit="file", silent_if_quick=True)
+    for img in bar.wrap(ds.images):
         jp = _json_path(out_dir, img.file_name)
-        found = image_source(img, image_root)
+        found = image_source(img, image_root, allow_outside=allow_outside_root)
         embed = embed_images
         if found is not None and found.is_file():
             image_path = rel_posix(found, jp.parent)
@@ -453,14 +473,9 @@ def write_labelme(
             raw = img.image_bytes
             if raw is None:
                 raw = found.read_bytes()  # type: ignore[union-attr]
-            try:
-                raw, turned = displayed_image_bytes(raw)
-            except (OSError, ValueError, SyntaxError):
-                raise LabglassError(
-                    "image cannot be decoded for embedding",
-                    path=found,
-                    record=f"image {img.id} ({img.file_name})",
-                ) from None
+            raw, turned = displayed_image_bytes(
+                raw, path=found, record=f"image {img.id} ({img.file_name})"
+            )
             if turned:
                 rep.images["embedded_exif_applied"] += 1
             data = base64.b64encode(raw).decode("ascii")

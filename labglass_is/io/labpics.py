@@ -40,6 +40,7 @@ from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
 from ..label_map import IGNORE_LABEL, source_taxonomy
 from ._common import Notes, image_size, read_json, rel_posix, source_category
+from .image_files import ImageFileError, check_inside_root, decode_image_file
 
 DATA_NAME = "Data.json"
 IMAGE_NAME = "Image.jpg"
@@ -84,17 +85,15 @@ def vessel_label(types: list[str]) -> str:
 
 
 def _read_mask(path: Path, size: tuple[int, int], data: Path, rec: str) -> np.ndarray:
-    from PIL import Image as PILImage
-
+    # MaskFilePath is relative to the sample folder and must stay in it
+    check_inside_root(path, data.parent, annotation=data, record=rec)
+    if not path.is_file():
+        raise LabglassError(f"mask file not found: {path}", path=data, record=rec)
     try:
-        with PILImage.open(path) as im:
-            arr = np.array(im)
-    except FileNotFoundError:
-        raise LabglassError(f"mask file not found: {path}", path=data, record=rec) from None
-    except (OSError, ValueError):
-        raise LabglassError(
-            f"mask is not a readable image: {path}", path=data, record=rec
-        ) from None
+        # checked (an image, within the size limits) before any pixel is decoded
+        arr = decode_image_file(path)
+    except ImageFileError as exc:
+        raise LabglassError(f"mask {path}: {exc.message}", path=data, record=rec) from None
     if arr.ndim == 3:  # colour PNG: the instance is wherever any colour channel is set
         arr = arr[:, :, : min(arr.shape[2], 3)].max(axis=2)
     if (arr.shape[1], arr.shape[0]) != size:
@@ -131,7 +130,8 @@ def _sample_dirs(src: Path) -> tuple[list[Path], Path]:
 def _record_order(item: tuple[str, Any]) -> tuple[bool, int, str]:
     # instance ids are "1", "2", ..., "10": numeric order is the annotators' order
     key = item[0]
-    return (not key.isdigit(), int(key) if key.isdigit() else 0, key)
+    numeric = key.isascii() and key.isdigit()  # "²".isdigit() too, which int() refuses
+    return (not numeric, int(key) if numeric else 0, key)
 
 
 def _read_sample(
@@ -147,6 +147,7 @@ def _read_sample(
     parts = doc.get("MaterialsAndParts", {})
     if not isinstance(parts, dict):
         raise LabglassError("'MaterialsAndParts' must be an object", path=data)
+    check_inside_root(d / IMAGE_NAME, root, annotation=data, record=IMAGE_NAME)  # no link out
     size = image_size(d / IMAGE_NAME)
     if size is None:
         raise LabglassError(f"{IMAGE_NAME} is missing or unreadable", path=d)

@@ -27,21 +27,17 @@ from .. import masks
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
 from ..label_map import IGNORE_ALL_ID, source_taxonomy
-from ._common import IMAGE_SUFFIXES, Notes, rel_posix
+from ._common import IMAGE_SUFFIXES, Notes, decode_utf8, read_user_bytes, rel_posix
+from .image_files import check_inside_root, decode_image_file
 
 MASK_SUFFIXES = ("-mask", "_mask", ".mask", "-masks", "_masks")
 VOID = 255
 
 
 def _read_png(path: Path) -> np.ndarray:
-    from PIL import Image as PILImage
-
-    try:
-        with PILImage.open(path) as im:
-            # palette PNGs: the indices are the ids, so never convert to RGB
-            arr = np.array(im)
-    except (OSError, ValueError):
-        raise LabglassError("not a readable PNG", path=path) from None
+    # checked (an image, within the size limits) before decoding; palette PNGs keep their
+    # indices, which are the ids, so never convert to RGB
+    arr = decode_image_file(path)
     if arr.ndim == 3:
         if arr.shape[2] in (3, 4) and np.all(arr[..., 0:1] == arr[..., :3]):
             arr = arr[..., 0]  # grey stored as RGB
@@ -63,7 +59,8 @@ def _find_image(key: str, folder: Path) -> Path | None:
         and not any(p.stem.lower().endswith(s) for s in MASK_SUFFIXES)
         and (p.stem == key or p.stem.startswith(key + "-") or p.stem.startswith(key + "_"))
     )
-    return cands[0] if cands else None
+    # found by listing the folder, so only a symlink can lead out of it
+    return check_inside_root(cands[0], folder, record=f"image for {key!r}") if cands else None
 
 
 def components(mask: np.ndarray, *, connectivity: int = 8) -> list[np.ndarray]:
@@ -80,7 +77,8 @@ def _voc(
     names_file = class_names or root / "class_names.txt"
     if not names_file.is_file():
         raise LabglassError("class_names.txt not found (pass class_names=)", path=names_file)
-    names = [ln.strip() for ln in names_file.read_text(encoding="utf-8").splitlines() if ln.strip()]
+    text = decode_utf8(read_user_bytes(names_file), names_file)
+    names = [ln.strip() for ln in text.splitlines() if ln.strip()]
     images: list[Image] = []
     used: list[str] = []
     obj_files = sorted((root / "SegmentationObject").glob("*.png"))

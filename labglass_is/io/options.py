@@ -41,9 +41,11 @@ class WriteOptions:
 @dataclass(frozen=True)
 class CocoReadOptions(ReadOptions):
     """``images_dir``: where the images that ``file_name`` names are (remembered per image, so
-    a writer that copies or embeds images finds them)."""
+    a writer that copies or embeds images finds them). ``allow_outside_root``: accept a
+    ``file_name`` that leads outside ``images_dir`` (``..``, an absolute path, a symlink out)."""
 
     images_dir: Path | None = None
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)
@@ -56,27 +58,33 @@ class CocoWriteOptions(WriteOptions):
 @dataclass(frozen=True)
 class LabelmeReadOptions(ReadOptions):
     """``image_root``: the folder image ``file_name`` values are made relative to (default: the
-    source folder, or the common folder of the files)."""
+    source folder, or the common folder of the files). ``allow_outside_root``: accept an
+    ``imagePath`` that leads outside it (``..``, an absolute path, a symlink out)."""
 
     image_root: Path | None = None
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)
 class LabelmeWriteOptions(WriteOptions):
     """``image_root``: where the images are (``imagePath`` points there, relative to each JSON;
     None: beside the JSON). ``embed_images`` stores the bytes in ``imageData``. ``rle_as``:
-    RLE instances as labelme ``mask`` shapes (lossless) or traced ``polygon`` outlines."""
+    RLE instances as labelme ``mask`` shapes (lossless) or traced ``polygon`` outlines.
+    ``allow_outside_root``: accept a ``file_name`` that leads outside ``image_root``."""
 
     image_root: Path | None = None
     embed_images: bool = False
     rle_as: Literal["mask", "polygon"] = "mask"
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)
 class CvatReadOptions(ReadOptions):
-    """``images_dir``: where the images that ``name`` names are (as for COCO)."""
+    """``images_dir``: where the images that ``name`` names are (as for COCO), and
+    ``allow_outside_root`` as for COCO."""
 
     images_dir: Path | None = None
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)
@@ -89,11 +97,13 @@ class ViaReadOptions(ReadOptions):
     """``images_dir``: where the images are (VIA stores no image size; default beside the JSON).
     ``label_attribute``: the region attribute holding the label (default: guessed).
     ``default_label``: the label of regions that have none (e.g. one-class sets with empty
-    ``region_attributes``; None: such a region is an error)."""
+    ``region_attributes``; None: such a region is an error). ``allow_outside_root``: accept a
+    file name that leads outside ``images_dir`` (``..``, an absolute path, a symlink out)."""
 
     images_dir: Path | None = None
     label_attribute: str | None = None
     default_label: str | None = None
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)
@@ -104,20 +114,24 @@ class LabpicsReadOptions(ReadOptions):
 @dataclass(frozen=True)
 class YoloSegReadOptions(ReadOptions):
     """``image_root``: the folder image ``file_name`` values are made relative to (default: the
-    dataset root of ``data.yaml``)."""
+    dataset root of ``data.yaml``). ``allow_outside_root``: accept image files outside the
+    dataset root (split lists naming other folders, symlinks out)."""
 
     image_root: Path | None = None
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)
 class YoloSegWriteOptions(WriteOptions):
     """``image_root``: where to copy the images from (None: where the reader located them; an
     image with no file is an error). ``link`` symlinks instead of copying. ``labels_only``
-    writes the labels without any image (counted)."""
+    writes the labels without any image (counted). ``allow_outside_root``: accept a
+    ``file_name`` that leads outside ``image_root``."""
 
     image_root: Path | None = None
     link: bool = False
     labels_only: bool = False
+    allow_outside_root: bool = False
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,17 @@ import numpy as np
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
 from ..label_map import source_taxonomy
-from ._common import Notes, image_size, number, read_json, source_category
+from ._common import (
+    Notes,
+    check_dims,
+    check_vertices,
+    image_size,
+    number,
+    positive_int,
+    read_json,
+    source_category,
+)
+from .image_files import resolve_image_path
 
 LABEL_KEYS = ("label", "class", "name", "category", "type")
 
@@ -56,6 +66,18 @@ def _label(
         path=path,
         record=rec,
     )
+
+
+def _attr_int(v: Any, path: Path, rec: str) -> int:
+    """A size from ``file_attributes``, where VIA keeps every value as a string."""
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            raise LabglassError(
+                f"file_attributes size {v[:20]!r} is not a number", path=path, record=rec
+            ) from None
+    return positive_int(v, path, rec, "file_attributes size")
 
 
 def _shape(sa: Any, path: Path, rec: str) -> np.ndarray | None:
@@ -89,7 +111,7 @@ def _shape(sa: Any, path: Path, rec: str) -> np.ndarray | None:
             theta = 0.0
         else:
             rx, ry = number(sa.get("rx"), path, rec, "rx"), number(sa.get("ry"), path, rec, "ry")
-            theta = float(sa.get("theta", 0) or 0)
+            theta = number(sa.get("theta", 0) or 0, path, rec, "theta")
         if rx < 0 or ry < 0:
             raise LabglassError("negative radius", path=path, record=rec)
         r = max(rx, ry)
@@ -109,8 +131,10 @@ def load_via(
     images_dir: Path | None = None,
     label_attribute: str | None = None,
     default_label: str | None = None,
+    allow_outside_root: bool = False,
 ) -> tuple[Dataset, Notes]:
-    """Read a VIA 1.x/2.x JSON onto its own labels (see the module docstring)."""
+    """Read a VIA 1.x/2.x JSON onto its own labels (see the module docstring). A file name that
+    leads outside ``images_dir`` is refused unless ``allow_outside_root``."""
     path = Path(src)
     if default_label is not None and not default_label.strip():
         raise LabglassError("the default label must not be empty")
@@ -139,9 +163,14 @@ def load_via(
                 "'regions' must be a list (2.x) or an object (1.x)", path=path, record=rec
             )
         fa = entry.get("file_attributes") if isinstance(entry.get("file_attributes"), dict) else {}
-        size = image_size(images_dir / fname)
+        image_file = resolve_image_path(
+            images_dir, fname, allow_outside=allow_outside_root, annotation=path, record=rec
+        )
+        size = image_size(image_file)
         if size is None and "width" in fa and "height" in fa:
-            size = (int(float(fa["width"])), int(float(fa["height"])))
+            size = (_attr_int(fa["width"], path, rec), _attr_int(fa["height"], path, rec))
+        if size is not None:
+            check_dims(size[0], size[1], path, rec)
         if size is None:
             raise LabglassError(
                 "image size unknown: VIA stores none and the image file is not readable "
@@ -158,6 +187,7 @@ def load_via(
             if poly is None:
                 notes["non_area_shapes_skipped"] += 1
                 continue
+            check_vertices(poly, size[0], size[1], path, rrec)
             label, defaulted = _label(
                 reg.get("region_attributes", {}), label_attribute, default_label, path, rrec
             )
@@ -186,7 +216,7 @@ def load_via(
             height=size[1],
             instances=instances,
             provenance=Provenance(source_file=path.name),
-            source_image=images_dir / fname,
+            source_image=image_file,
         )
         images.append(img)
     taxonomy = source_taxonomy(sorted(labels, key=labels.get))  # type: ignore[arg-type]

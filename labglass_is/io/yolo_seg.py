@@ -30,30 +30,34 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
-from tqdm import tqdm
 
-from .. import masks
+from .. import limits, masks
 from ..atomic import write_bytes, write_json, write_text
 from ..dataset import Dataset, Image, Instance, Provenance
 from ..errors import LabglassError
 from ..label_map import collapse_ignore_regions
+from ..progress import Progress
 from ..taxonomy import Category, Taxonomy
 from ._common import (
     IMAGE_SUFFIXES,
     Notes,
     WriteReport,
+    check_dims,
+    decode_utf8,
     image_size,
     image_source,
     read_json,
+    read_user_bytes,
+    read_yaml,
     without_box_only,
 )
+from .image_files import check_inside_root, probe_image_bytes, probe_image_file
 
 INDEX_FILE = "labglass_index.json"
 SPLITS = ("train", "val", "test")
@@ -124,6 +128,7 @@ def write_yolo_seg(
     image_root: Path | None = None,
     link: bool = False,
     labels_only: bool = False,
+    allow_outside_root: bool = False,
 ) -> WriteReport:
     """Write the dataset in the Ultralytics YOLO-seg layout; returns paths and lossy counts.
 
@@ -133,7 +138,10 @@ def write_yolo_seg(
     counted as ``images.not_written``): Ultralytics cannot train on labels alone. Images go to
     ``images/<split>/`` with ``split`` taken from the image attribute ``split`` (default
     ``train``); ``val`` falls back to the train images when no image is in ``val``, as
-    Ultralytics needs a val set (noted in the report).
+    Ultralytics needs a val set (noted in the report). Every image is checked before anything
+    is written: ``image_root/file_name`` must stay inside ``image_root`` (unless
+    ``allow_outside_root``), and each file or embedded image must be an image within the size
+    limits (:mod:`~labglass_is.io.image_files`).
     """
     out_dir = Path(out_dir)
     rep = WriteReport()
@@ -153,15 +161,21 @@ def write_yolo_seg(
                 record=f"image {img.id} ({img.file_name})",
             )
         targets[lbl] = img.id
-        if labels_only or img.image_bytes is not None:
+        if labels_only:
             continue
-        src = image_source(img, image_root)
+        rec = f"image {img.id} ({img.file_name})"
+        if img.image_bytes is not None:
+            probe_image_bytes(img.image_bytes, record=f"{rec}, embedded image data", exif=False)
+            continue
+        src = image_source(img, image_root, allow_outside=allow_outside_root)
         if src is None:
             no_file.append(img.file_name)
         elif not src.is_file():
             raise LabglassError(
                 "image file not found (check --images)", path=src, record=f"image {img.id}"
             )
+        else:
+            probe_image_file(src, record=rec, exif=False)  # copied or linked only if an image
     if no_file:
         shown = ", ".join(no_file[:5]) + (
             f", ... ({len(no_file)} in all)" if len(no_file) > 5 else ""
@@ -172,9 +186,8 @@ def write_yolo_seg(
         )
     index_images: list[dict[str, Any]] = []
     splits_used: Counter = Counter()
-    for img in tqdm(
-        ds.images, desc="write yolo_seg", unit="img", disable=not sys.stderr.isatty(), leave=False
-    ):
+    bar = Progress(len(ds.images), "write yolo_seg", unit="img", silent_if_quick=True)
+    for img in bar.wrap(ds.images):
         split = _split_of(img)
         splits_used[split] += 1
         rel = _relative_name(img)
@@ -216,7 +229,8 @@ def write_yolo_seg(
             write_bytes(img_dst, data)
             rep.images["written_from_embedded"] += 1
         else:
-            src = Path(os.path.abspath(image_source(img, image_root)))  # type: ignore[arg-type]
+            src_path = image_source(img, image_root, allow_outside=allow_outside_root)
+            src = Path(os.path.abspath(src_path))  # type: ignore[arg-type]
             img_dst.parent.mkdir(parents=True, exist_ok=True)
             tmp = img_dst.with_name(f".{img_dst.name}.tmp")
             if link:
@@ -302,7 +316,7 @@ def _split_images(root: Path, spec: Any, yaml_path: Path, split: str) -> list[Pa
                 )
             )
         elif p.is_file() and p.suffix == ".txt":
-            for ln in p.read_text(encoding="utf-8").splitlines():
+            for ln in decode_utf8(read_user_bytes(p), p).splitlines():
                 if ln.strip():
                     f = Path(ln.strip())
                     out.append((f if f.is_absolute() else root / f).resolve())
@@ -326,8 +340,10 @@ def label_path_for(image_path: Path) -> Path:
 def _parse_labels(path: Path, w: int, h: int, nc: int, notes: Notes) -> list[Instance]:
     if not path.is_file():
         return []
+    check_dims(w, h, path, "image size")
     out: list[Instance] = []
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    text = decode_utf8(read_user_bytes(path), path)
+    for n, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
         if not fields:
             continue
@@ -343,6 +359,17 @@ def _parse_labels(path: Path, w: int, h: int, nc: int, notes: Notes) -> list[Ins
             raise LabglassError(f"class index {cls} outside 0..{nc - 1}", path=path, record=rec)
         if not np.all(np.isfinite(vals)):
             raise LabglassError("coordinate is not finite", path=path, record=rec)
+        # normalised: the margin is 1 image size either side of [0, 1]
+        if vals.size and (
+            vals.min() < -limits.COORDINATE_MARGIN or vals.max() > 1 + limits.COORDINATE_MARGIN
+        ):
+            raise LabglassError(
+                f"coordinate {vals[np.argmax(np.abs(vals - 0.5))]:.6g} lies more than "
+                f"{limits.COORDINATE_MARGIN:g} image size(s) outside the image (YOLO coordinates "
+                "are normalised to [0, 1])",
+                path=path,
+                record=rec,
+            )
         if len(vals) == 4:  # a detection line: cx cy w h
             cx, cy, bw, bh = vals
             poly = np.array(
@@ -369,8 +396,12 @@ def _parse_labels(path: Path, w: int, h: int, nc: int, notes: Notes) -> list[Ins
     return out
 
 
-def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset, Notes]:
-    """Read a YOLO-seg dataset (``data.yaml`` or its folder) onto its own class names."""
+def load_yolo_seg(
+    src: Path, *, image_root: Path | None = None, allow_outside_root: bool = False
+) -> tuple[Dataset, Notes]:
+    """Read a YOLO-seg dataset (``data.yaml`` or its folder) onto its own class names. An image
+    file outside the dataset root (a split list naming another folder, a symlink out) is
+    refused unless ``allow_outside_root``."""
     src = Path(src)
     yaml_path = src / "data.yaml" if src.is_dir() else src
     if not yaml_path.is_file():
@@ -378,10 +409,7 @@ def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset
         if len(cands) != 1:
             raise LabglassError("no data.yaml found", path=src)
         yaml_path = cands[0]
-    try:
-        doc = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise LabglassError(f"not valid YAML ({exc.__class__.__name__})", path=yaml_path) from None
+    doc = read_yaml(yaml_path)
     if not isinstance(doc, dict):
         raise LabglassError("data.yaml must be a mapping", path=yaml_path)
     names = _names(doc, yaml_path)
@@ -412,14 +440,26 @@ def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset
                 f = yaml_path.parent / e["file"]
                 w, h = int(e["width"]), int(e["height"])
                 iid = int(e["id"])
-            except (KeyError, TypeError, ValueError):
+                attrs = dict(e.get("attributes", {}))
+                provenance = Provenance.from_dict(e.get("provenance"))
+            except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
                 raise LabglassError(
-                    "entry needs file, id, width, height", path=index_path, record=rec
+                    "entry needs file, id, width, height (and an object of attributes)",
+                    path=index_path,
+                    record=rec,
                 ) from None
+            check_dims(w, h, index_path, rec)
+            check_inside_root(
+                f,
+                yaml_path.parent,
+                allow_outside=allow_outside_root,
+                annotation=index_path,
+                record=rec,
+                follow_links=True,  # images linked in by write_yolo_seg(link=True)
+            )
             insts = _parse_labels(label_path_for(f), w, h, len(names), notes)
             for inst in insts:
                 inst.category_id = id_of_pos[inst.category_id - 1]
-            attrs = dict(e.get("attributes", {}))
             attrs["split"] = e.get("split", "train")
             images.append(
                 Image(
@@ -428,7 +468,7 @@ def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset
                     width=w,
                     height=h,
                     instances=insts,
-                    provenance=Provenance.from_dict(e.get("provenance")),
+                    provenance=provenance,
                     attributes=attrs,
                     # labels can be read back where the images were not copied
                     source_image=f if f.is_file() else None,
@@ -444,6 +484,14 @@ def load_yolo_seg(src: Path, *, image_root: Path | None = None) -> tuple[Dataset
                 if f in seen:
                     continue
                 seen.add(f)
+                check_inside_root(
+                    f,
+                    root,
+                    allow_outside=allow_outside_root,
+                    annotation=yaml_path,
+                    record=f"split {split!r}",
+                    follow_links=True,  # images linked in by write_yolo_seg(link=True)
+                )
                 size = image_size(f)
                 if size is None:
                     raise LabglassError("image cannot be read (needed for its size)", path=f)

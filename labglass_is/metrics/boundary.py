@@ -23,6 +23,13 @@ Speed: both boundaries live inside the union of the two masks' boxes grown by on
 boundary map of that crop equals the crop of the full boundary map (the extra pixel row/column is
 background in both, so DAVIS' last-row/column rules change nothing there). Dilations are computed
 on the crop only, with OpenCV, so one pair costs a small fraction of a full-image evaluation.
+
+Many pairs at once (:func:`boundary_f_scores_batch`, :func:`boundary_f_scores_boxed`): where the
+boxes are already known (pycocotools ``toBbox`` of the RLEs) nothing scans the full masks, and
+only the crops are decoded (:mod:`labglass_is.metrics.rle_crop`). On a crop both boundaries are
+computed together by XORs over the flattened crop (see ``_pair_boundaries``), and hits are masked
+L1 norms of the dilated boundaries, so no intersection image is made. Packing many crops into one
+canvas was measured too: the copies cost more than the calls it saves.
 """
 
 from __future__ import annotations
@@ -116,13 +123,46 @@ def _from_counts(n_pred: int, n_gt: int, hit_pred: int, hit_gt: int) -> Boundary
     return BoundaryScore(2 * precision * recall / (precision + recall), precision, recall)
 
 
+def _pair_boundaries(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """seg2bmap of two bool crops of one shape, as 0/1 uint8 images, computed together.
+
+    Both masks go into one contiguous image (prediction in bit 0, GT in bit 1), so that every
+    comparison is a single XOR over the flattened image for both masks at once: on crop views
+    of a full-size mask numpy would otherwise step row by row. ``h`` holds each pixel XOR its
+    east neighbour, ``v`` XOR its south one; a pixel differs from one of E, S, SE exactly when
+    ``h | v | h-of-the-row-below`` (if x = E, x = S and S = SE all four are equal). The last
+    column (where ``h`` compares with the next row's first pixel) and the last row are then
+    set by DAVIS' rule: south only, east only.
+    """
+    rows, cols = pred.shape
+    both = np.left_shift(gt.view(np.uint8), 1)
+    np.bitwise_or(both, pred.view(np.uint8), out=both)
+    out = np.empty(rows * cols, np.uint8)
+    if rows == 1 or cols == 1:
+        out[:] = 0
+        b = out.reshape(rows, cols)
+        b[:, :-1] = both[:, :-1] ^ both[:, 1:]
+        b[:-1, :] = both[:-1, :] ^ both[1:, :]
+    else:
+        f = both.reshape(-1)
+        n = rows * cols
+        h = np.bitwise_xor(f[:-1], f[1:])
+        np.bitwise_xor(f[:-cols], f[cols:], out=out[:-cols])
+        out[:-cols] |= h[: n - cols]
+        out[: n - cols - 1] |= h[cols:]
+        b = out.reshape(rows, cols)
+        b[:-1, -1] = both[:-1, -1] ^ both[1:, -1]
+        b[-1, :-1] = h[n - cols : n - 1]
+        b[-1, -1] = 0
+    return b & 1, b >> 1
+
+
 def _scores_on_crop(
     pred: np.ndarray, gt: np.ndarray, radii: Sequence[float]
 ) -> list[BoundaryScore]:
-    # 0/1 uint8 views so that counting and intersecting stay inside OpenCV (a third faster
-    # than boolean gathers on 640x480 instance crops)
-    bp8 = boundary_map(pred).view(np.uint8)
-    bg8 = boundary_map(gt).view(np.uint8)
+    if pred.size == 0:
+        return [BoundaryScore(1.0, 1.0, 1.0) for _ in radii]
+    bp8, bg8 = _pair_boundaries(pred, gt)
     n_pred = cv2.countNonZero(bp8)
     n_gt = cv2.countNonZero(bg8)
     if n_pred == 0 or n_gt == 0:
@@ -134,8 +174,9 @@ def _scores_on_crop(
         k = disk_kernel(r)
         gt_dil = cv2.dilate(bg8, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
         pred_dil = cv2.dilate(bp8, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        hit_pred = cv2.countNonZero(cv2.bitwise_and(gt_dil, bp8))
-        hit_gt = cv2.countNonZero(cv2.bitwise_and(pred_dil, bg8))
+        # sum of the 0/1 dilated map under the other boundary = the matched pixels
+        hit_pred = int(cv2.norm(gt_dil, cv2.NORM_L1, mask=bp8))
+        hit_gt = int(cv2.norm(pred_dil, cv2.NORM_L1, mask=bg8))
         done[r] = _from_counts(n_pred, n_gt, hit_pred, hit_gt)
     return [done[r] for r in radii]
 
@@ -184,3 +225,78 @@ def boundary_f_score(
     1.0
     """
     return boundary_f_scores(pred_mask, gt_mask, (tolerance,))[0]
+
+
+# --------------------------------------------------------------------------------------------
+# many pairs at once
+
+# (x, y, w, h) as COCO and pycocotools' toBbox write it; a zero width or height is an empty mask
+Box = Sequence[float]
+
+
+def pair_window(
+    pred_box: Box | None, gt_box: Box | None, shape: tuple[int, int]
+) -> tuple[int, int, int, int] | None:
+    """(y0, y1, x0, x1) of the union of two boxes grown by 1 px and clipped to ``shape``;
+    None when both are empty. Each box must contain its whole mask."""
+    boxes = [b for b in (pred_box, gt_box) if b is not None and b[2] > 0 and b[3] > 0]
+    if not boxes:
+        return None
+    h, w = shape
+    return (
+        max(math.floor(min(b[1] for b in boxes)) - 1, 0),
+        min(math.ceil(max(b[1] + b[3] for b in boxes)) + 1, h),
+        max(math.floor(min(b[0] for b in boxes)) - 1, 0),
+        min(math.ceil(max(b[0] + b[2] for b in boxes)) + 1, w),
+    )
+
+
+def boundary_f_scores_batch(
+    pairs: Sequence[tuple[np.ndarray, np.ndarray] | None],
+    tolerances: Sequence[float],
+    image_shape: tuple[int, int],
+) -> list[list[BoundaryScore]]:
+    """Boundary F-scores of many pairs given as crops, at several tolerances.
+
+    Each item is ``(pred_crop, gt_crop)`` of one shape that holds both masks with a 1-px margin
+    on every side that does not reach the image border (what :func:`pair_window` returns; the
+    caller guarantees it), or None for a pair whose masks are both empty. ``image_shape``
+    resolves fractional tolerances. Equal, value for value, to :func:`boundary_f_scores` on the
+    full masks.
+    """
+    radii = [tolerance_pixels(t, image_shape) for t in tolerances]
+    out: list[list[BoundaryScore]] = []
+    for pair in pairs:
+        if pair is None:
+            out.append([BoundaryScore(1.0, 1.0, 1.0) for _ in radii])
+            continue
+        pred, gt = binarise(pair[0]), binarise(pair[1])
+        if pred.shape != gt.shape:
+            raise ValueError(f"crop shapes differ: prediction {pred.shape}, GT {gt.shape}")
+        out.append(_scores_on_crop(pred, gt, radii))
+    return out
+
+
+def boundary_f_scores_boxed(
+    preds: Sequence[np.ndarray],
+    gts: Sequence[np.ndarray],
+    pred_boxes: Sequence[Box | None],
+    gt_boxes: Sequence[Box | None],
+    tolerances: Sequence[float] = (2.0,),
+) -> list[list[BoundaryScore]]:
+    """Boundary F-scores of many full-size pairs whose boxes are known (COCO ``x, y, w, h``, e.g.
+    pycocotools ``toBbox``; each box must contain its mask): only the crops are read."""
+    if not preds:
+        return []
+    shape = np.shape(gts[0])
+    crops: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for pred, gt, pb, gb in zip(preds, gts, pred_boxes, gt_boxes, strict=True):
+        if np.shape(pred) != shape or np.shape(gt) != shape:
+            raise ValueError("all masks of a batch must have one shape")
+        win = pair_window(pb, gb, shape)
+        if win is None:
+            crops.append(None)
+            continue
+        y0, y1, x0, x1 = win
+        crops.append((pred[y0:y1, x0:x1], gt[y0:y1, x0:x1]))
+    return boundary_f_scores_batch(crops, tolerances, shape)

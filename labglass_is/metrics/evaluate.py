@@ -4,25 +4,30 @@ Stages, each a function over small typed state: read the GT (:func:`.gt.load_gro
 a COCO path, dict or :class:`~labglass_is.dataset.Dataset`) -> validate the results (streamed;
 any error stops scoring with a message naming the entry) -> settle the settings (slender ids,
 sweep) -> one-to-one matching per image and category (:mod:`.matching`) and BF, slender BF, mIoU
-(:mod:`.dataset_scores`) -> segm and bbox mAP through pycocotools (:mod:`.coco_map`) -> the
-report. Categories come from the GT file, so any COCO dataset works; the slender set is matched
-by category *name*. Definitions: docs/metrics.md.
+(:mod:`.dataset_scores`) -> segm and bbox mAP through COCOeval (:mod:`.coco_map`; in a forked
+process beside the matching where the machine has two cores) -> the report. Categories come
+from the GT file, so any COCO dataset works; the slender set is matched by category *name*.
+Definitions: docs/metrics.md.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
+import os
 import time
-from collections import defaultdict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..dataset import Dataset
 from ..errors import LabglassError
 from ..taxonomy import default_taxonomy
 from .boundary import tolerance_pixels
-from .coco_map import CocoEvalResult, coco_map, cocoeval_gt
+from .coco_map import CocoEvalResult, coco_map, cocoeval_gt, default_engine
 from .dataset_scores import (
     CategoryTally,
     DatasetScores,
@@ -34,7 +39,7 @@ from .dataset_scores import (
 from .gt import GroundTruth, GtImage, load_ground_truth
 from .headline import Headline, percent, percent_ap
 from .matching import ImageMatches, PredRegion, match_regions
-from .results import GtIndex, ValidatedResults, validate_results
+from .results import GtIndex, ResultsTable, ValidatedResults, validate_results
 
 CURVE_TOLERANCES = (1.0, 2.0, 3.0, 4.0, 5.0)
 DEFAULT_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
@@ -255,15 +260,14 @@ def settle_settings(
     )
 
 
-def _pred_regions(entries: list[dict[str, Any]]) -> list[PredRegion]:
-    return [
-        PredRegion(
-            e["category_id"],
-            {"size": e["segmentation"]["size"], "counts": e["segmentation"]["counts"].encode()},
-            e["score"],
-        )
-        for e in entries
-    ]
+def _pred_regions(table: ResultsTable, rows: Any) -> list[PredRegion]:
+    """One image's predictions (table rows, file order) as regions for the matching."""
+    out = []
+    for k in rows.tolist():
+        size = [int(table.heights[k]), int(table.widths[k])]
+        rle = {"size": size, "counts": table.counts[k].encode()}  # type: ignore[union-attr]
+        out.append(PredRegion(int(table.category_ids[k]), rle, float(table.scores[k])))
+    return out
 
 
 def _match_image(
@@ -321,15 +325,15 @@ def match_and_score(
         return MatchScores()
     from tqdm import tqdm
 
-    by_image: dict[int, list[dict[str, Any]]] = defaultdict(list)
-    for e in validated.entries:
-        by_image[e["image_id"]].append(e)
+    table = validated.table
+    by_image = table.rows_by_image()
+    none = np.zeros(0, dtype=np.int64)
     n_curve = len(settings.curve_tolerances)
     tallies = _Tallies({}, {s: {} for s in settings.sweep}, n_curve)
     per_image = []
     disable = None if settings.progress is None else not settings.progress
     for img in tqdm(truth.images, desc="matching", unit="img", disable=disable):
-        preds = _pred_regions(by_image.get(img.id, []))
+        preds = _pred_regions(table, by_image.get(img.id, none))
         per_image.append(_match_image(img, preds, settings, tallies))
     scores = aggregate(
         tallies.main,
@@ -346,14 +350,81 @@ def map_scores(
     """Segm (masks only), bbox and, if asked, Boundary AP, on one pycocotools GT."""
     if not settings.compute_map:
         return MapScores()
-    gt_coco = cocoeval_gt(truth)
+    gt_coco = cocoeval_gt(truth, engine=default_engine())
+    table = validated.table
     out = MapScores()
     if validated.has_masks:
-        out.segm = coco_map(gt_coco, validated.entries, "segm")
-    out.bbox = coco_map(gt_coco, validated.entries, "bbox")
+        out.segm = coco_map(gt_coco, table, "segm")
+    out.bbox = coco_map(gt_coco, table, "bbox")
     if settings.boundary_ap and validated.has_masks:
-        out.boundary = coco_map(gt_coco, validated.entries, "boundary")
+        out.boundary = coco_map(gt_coco, table, "boundary")
     return out
+
+
+#: Set ``LABGLASS_EVAL_PROCESSES=1`` to compute mAP in the calling process, after the matching.
+ENV_PROCESSES = "LABGLASS_EVAL_PROCESSES"
+# what the forked mAP process reads: inherited at the fork, never pickled (the GT and the
+# results table can be gigabytes)
+_FORKED_INPUTS: tuple[GroundTruth, ValidatedResults, EvalSettings] | None = None
+
+
+def _forked_map_scores() -> MapScores:
+    assert _FORKED_INPUTS is not None
+    return map_scores(*_FORKED_INPUTS)
+
+
+class _Pending:
+    """mAP being computed in a forked process (or, where that is not possible, on demand)."""
+
+    def __init__(self, inputs: tuple[GroundTruth, ValidatedResults, EvalSettings]) -> None:
+        self.inputs = inputs
+        self.future: Any = None
+        self.pool: Any = None
+
+    def result(self) -> MapScores:
+        if self.future is not None:
+            try:
+                return self.future.result()
+            except (OSError, RuntimeError, EOFError):  # the process broke: compute it here
+                pass
+            finally:
+                self.pool.shutdown()
+        return map_scores(*self.inputs)
+
+
+@contextlib.contextmanager
+def map_scores_beside(
+    truth: GroundTruth, validated: ValidatedResults, settings: EvalSettings
+) -> Iterator[_Pending]:
+    """:func:`map_scores` in a forked process while the caller matches (two cores: the two
+    stages side by side); in this process instead where fork is unavailable, on one core, when
+    ``LABGLASS_EVAL_PROCESSES=1``, or when there is no mAP to compute."""
+    global _FORKED_INPUTS
+    pending = _Pending((truth, validated, settings))
+    parallel = (
+        settings.compute_map
+        and os.environ.get(ENV_PROCESSES, "").strip() != "1"
+        and (os.cpu_count() or 1) > 1
+        and "fork" in multiprocessing.get_all_start_methods()
+        and not multiprocessing.current_process().daemon
+    )
+    if parallel:
+        from concurrent.futures import ProcessPoolExecutor
+
+        _FORKED_INPUTS = (truth, validated, settings)
+        try:
+            pending.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+            pending.future = pending.pool.submit(_forked_map_scores)  # forks here
+        except (OSError, RuntimeError):
+            pending.future = None
+        finally:
+            _FORKED_INPUTS = None
+    try:
+        yield pending
+    except BaseException:
+        if pending.pool is not None:
+            pending.pool.shutdown(wait=False, cancel_futures=True)
+        raise
 
 
 def settings_record(
@@ -395,8 +466,8 @@ def count_record(
         "n_images": len(truth.images),
         "n_gt": n_gt,
         "n_gt_crowd_or_ignore": truth.n_regions - n_gt,
-        "n_pred": len(validated.entries),
-        "n_pred_at_threshold": sum(1 for e in validated.entries if e["score"] >= thr),
+        "n_pred": len(validated.table),
+        "n_pred_at_threshold": int(np.count_nonzero(validated.table.scores >= thr)),
     }
 
 
@@ -445,8 +516,9 @@ def evaluate(
         boundary_ap=boundary_ap,
         progress=progress,
     )
-    matched = match_and_score(truth, validated, settings)
-    maps = map_scores(truth, validated, settings)
+    with map_scores_beside(truth, validated, settings) as pending:
+        matched = match_and_score(truth, validated, settings)
+    maps = pending.result()
     return EvalReport(
         settings=settings_record(truth, validated, settings),
         counts=count_record(truth, validated, settings),

@@ -30,7 +30,8 @@ from pycocotools import mask as mask_utils
 from .. import masks as mask_ops
 from ..dataset import Image, Instance
 from ..predictions import InstancePredictions
-from .boundary import BoundaryScore, boundary_f_scores_on_crops
+from .boundary import BoundaryScore, boundary_f_scores_batch, pair_window
+from .rle_crop import decode_window_t
 
 
 @dataclass(frozen=True)
@@ -209,21 +210,27 @@ def pair_boundary_scores(
     pred_rle: dict, gt_rle: dict, tolerances: Sequence[float]
 ) -> list[BoundaryScore]:
     """Boundary F of two RLE masks on the union of their boxes grown by 1 px (from the RLEs)."""
-    h, w = (int(v) for v in gt_rle["size"])
-    boxes = [b for b in mask_utils.toBbox([pred_rle, gt_rle]) if b[2] > 0 and b[3] > 0]
-    if not boxes:
-        return boundary_f_scores_on_crops(
-            np.zeros((1, 1), bool), np.zeros((1, 1), bool), tolerances, (h, w)
-        )
-    x0 = max(int(min(b[0] for b in boxes)) - 1, 0)
-    y0 = max(int(min(b[1] for b in boxes)) - 1, 0)
-    x1 = min(int(max(b[0] + b[2] for b in boxes)) + 1, w)
-    y1 = min(int(max(b[1] + b[3] for b in boxes)) + 1, h)
-    pred_mask = mask_utils.decode(pred_rle)
-    gt_mask = mask_utils.decode(gt_rle)
-    return boundary_f_scores_on_crops(
-        pred_mask[y0:y1, x0:x1] > 0, gt_mask[y0:y1, x0:x1] > 0, tolerances, (h, w)
-    )
+    return pairs_boundary_scores([(pred_rle, gt_rle)], tolerances)[0]
+
+
+def pairs_boundary_scores(
+    pairs: Sequence[tuple[dict, dict]], tolerances: Sequence[float]
+) -> list[list[BoundaryScore]]:
+    """Boundary F of many ``(pred_rle, gt_rle)`` pairs of one image size: the boxes come from
+    one pycocotools ``toBbox`` call, and only each pair's window is decoded, transposed (the
+    boundary F-score treats both axes alike, and the transpose is the RLE's own layout)."""
+    if not pairs:
+        return []
+    h, w = (int(v) for v in pairs[0][1]["size"])
+    boxes = mask_utils.toBbox([r for pair in pairs for r in pair]).tolist()
+    crops: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for k, (pred_rle, gt_rle) in enumerate(pairs):
+        win = pair_window(boxes[2 * k], boxes[2 * k + 1], (h, w))
+        if win is None:
+            crops.append(None)
+            continue
+        crops.append((decode_window_t(pred_rle, *win), decode_window_t(gt_rle, *win)))
+    return boundary_f_scores_batch(crops, tolerances, (h, w))
 
 
 def match_regions(
@@ -280,8 +287,10 @@ def match_regions(
     if bf_tolerance is not None:
         tols = [bf_tolerance, *bf_curve]
         scored = []
-        for m in matches:
-            vals = pair_boundary_scores(pred[m.pred_index].rle, gt[m.gt_index].rle, tols)
+        all_vals = pairs_boundary_scores(
+            [(pred[m.pred_index].rle, gt[m.gt_index].rle) for m in matches], tols
+        )
+        for m, vals in zip(matches, all_vals):
             scored.append(
                 Match(
                     m.pred_index,

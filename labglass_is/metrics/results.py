@@ -2,15 +2,21 @@
 
 A results file is a JSON array of ``{"image_id", "category_id", "segmentation" (RLE), "score"}``
 (``bbox`` optional; box-only files, without ``segmentation``, are accepted for box mAP). The
-file is parsed element by element (``json.JSONDecoder.raw_decode`` over fixed-size chunks), so a
-large file is never held as one string next to its parsed form.
+file is parsed element by element (``json.JSONDecoder.raw_decode`` over fixed-size chunks of
+UTF-8 decoded text), so a large file is never held as one string next to its parsed form, and
+each valid entry goes straight into a :class:`ResultsTable`, one column per field, instead of a
+dict per entry: a million predictions cost their RLE strings and a few arrays.
 
 Every problem becomes a :class:`ResultsFinding` naming the entry (its index in the array, image
 and category id): unknown image or category ids, masks of the wrong size, undecodable RLE
 (including run lengths that do not add up to the image size, which would make pycocotools write
 past its buffer), scores that are missing, NaN or outside [0, 1], malformed boxes, exact
-duplicates, and GT images without any prediction. Polygon and uncompressed-RLE segmentations are
-converted to compressed RLE, so scoring sees one form.
+duplicates, and GT images without any prediction. A file that cannot be parsed at all (not
+UTF-8, not a JSON array, nested deeper than the parser goes, a folder) is one
+:class:`LabglassError` naming the file and the element. Polygon and uncompressed-RLE
+segmentations are converted to compressed RLE, so scoring sees one form. Compressed RLE strings
+are checked a batch at a time (:mod:`.rle_check`); only those that fail there are looked at one
+by one, for the message.
 
 This module is the one reader of results files: ``labglass eval``, the benchmark runner, the
 ``coco-results`` adapter and QA all read them through :func:`validate_results`, so each refuses
@@ -19,20 +25,30 @@ the same entries with the same message (docs/metrics.md, "Results files").
 
 from __future__ import annotations
 
+import codecs
 import json
 import math
+from array import array
 from collections import Counter
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .. import masks as mask_ops
 from ..errors import LabglassError
-from ..io.coco import rle_counts_problem
+from ..limits import COORDINATE_MARGIN, check_image_size
+from ..masks import rle_counts_problem
+from .rle_check import rle_counts_ok
 
 _WS = " \t\r\n"
 _DELIMITERS = _WS + ",]"
+#: Entries whose RLE strings are checked together: large enough to amortise numpy's per-call
+#: cost, small enough that the batch's arrays stay in cache.
+_RLE_BATCH = 96
 
 
 @dataclass(frozen=True)
@@ -69,16 +85,151 @@ class ResultsFinding:
 
 
 @dataclass
-class ValidatedResults:
-    """Normalised entries (compressed RLE with str counts, float score) and the findings."""
+class ResultsTable:
+    """The valid entries of a results file, one column per field, rows in file order.
 
-    entries: list[dict[str, Any]]
+    ``bboxes`` rows are NaN where ``has_bbox`` is False; ``counts`` is the compressed RLE string
+    (None for a box-only entry) of a ``heights[k]`` x ``widths[k]`` mask; ``positions`` is each
+    row's index in the input array.
+    """
+
+    image_ids: np.ndarray
+    category_ids: np.ndarray
+    scores: np.ndarray
+    bboxes: np.ndarray
+    has_bbox: np.ndarray
+    counts: list[str | None]
+    heights: np.ndarray
+    widths: np.ndarray
+    positions: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.counts)
+
+    def entry(self, k: int) -> dict[str, Any]:
+        """Row ``k`` as a normalised COCO result dict (what :attr:`ValidatedResults.entries`
+        holds): ids, float score, ``bbox`` if given, ``segmentation`` with str counts."""
+        out: dict[str, Any] = {
+            "image_id": int(self.image_ids[k]),
+            "category_id": int(self.category_ids[k]),
+            "score": float(self.scores[k]),
+        }
+        if self.has_bbox[k]:
+            out["bbox"] = self.bboxes[k].tolist()
+        counts = self.counts[k]
+        if counts is not None:
+            out["segmentation"] = {
+                "size": [int(self.heights[k]), int(self.widths[k])],
+                "counts": counts,
+            }
+        return out
+
+    def rows_by_image(self) -> dict[int, np.ndarray]:
+        """Row numbers of each image's entries, in file order."""
+        if not len(self):
+            return {}
+        order = np.argsort(self.image_ids, kind="stable")
+        ids = self.image_ids[order]
+        cut = np.flatnonzero(np.diff(ids)) + 1
+        return {
+            int(rows_img): rows
+            for rows_img, rows in zip(ids[np.concatenate(([0], cut))], np.split(order, cut))
+        }
+
+    @classmethod
+    def from_entries(cls, entries: Iterable[Mapping[str, Any]]) -> ResultsTable:
+        """A table of already normalised result dicts (``counts`` as str or bytes)."""
+        b = _TableBuilder()
+        for k, e in enumerate(entries):
+            seg = e.get("segmentation")
+            counts, h, w = None, 0, 0
+            if seg is not None:
+                c = seg["counts"]
+                counts = c.decode("ascii") if isinstance(c, bytes) else c
+                h, w = int(seg["size"][0]), int(seg["size"][1])
+            img, cat, score = int(e["image_id"]), int(e["category_id"]), float(e["score"])
+            b.add(img, cat, score, e.get("bbox"), counts, h, w, k)
+        return b.finish()
+
+
+class _TableBuilder:
+    """Columns grown row by row (compact typed arrays), frozen into a :class:`ResultsTable`."""
+
+    def __init__(self) -> None:
+        self.image_ids = array("q")
+        self.category_ids = array("q")
+        self.scores = array("d")
+        self.bboxes = array("d")
+        self.has_bbox = bytearray()
+        self.counts: list[str | None] = []
+        self.heights = array("q")
+        self.widths = array("q")
+        self.positions = array("q")
+
+    def add(
+        self,
+        image_id: int,
+        category_id: int,
+        score: float,
+        bbox: list[float] | None,
+        counts: str | None,
+        h: int,
+        w: int,
+        position: int,
+    ) -> None:
+        self.image_ids.append(image_id)
+        self.category_ids.append(category_id)
+        self.scores.append(score)
+        if bbox is None:
+            self.bboxes.extend(_NAN_BOX)
+            self.has_bbox.append(0)
+        else:
+            self.bboxes.extend(bbox)
+            self.has_bbox.append(1)
+        self.counts.append(counts)
+        self.heights.append(h)
+        self.widths.append(w)
+        self.positions.append(position)
+
+    def finish(self) -> ResultsTable:
+        return ResultsTable(
+            image_ids=np.array(self.image_ids, dtype=np.int64),
+            category_ids=np.array(self.category_ids, dtype=np.int64),
+            scores=np.array(self.scores, dtype=np.float64),
+            bboxes=np.array(self.bboxes, dtype=np.float64).reshape(-1, 4),
+            has_bbox=np.frombuffer(bytes(self.has_bbox), dtype=np.uint8).astype(bool),
+            counts=self.counts,
+            heights=np.array(self.heights, dtype=np.int64),
+            widths=np.array(self.widths, dtype=np.int64),
+            positions=np.array(self.positions, dtype=np.int64),
+        )
+
+
+_NAN_BOX = (math.nan,) * 4
+
+
+@dataclass
+class ValidatedResults:
+    """The valid entries (a :class:`ResultsTable`) and the findings.
+
+    ``entries`` (normalised dicts: compressed RLE with str counts, float score) and
+    ``positions`` (each entry's index in the input array) are built from the table on first use.
+    """
+
+    table: ResultsTable
     findings: list[ResultsFinding]
     n_entries: int
     has_masks: bool
     source: str = "<results>"
     finding_counts: dict[str, int] = field(default_factory=dict)
-    positions: list[int] = field(default_factory=list)  # each entry's index in the input array
+
+    @cached_property
+    def entries(self) -> list[dict[str, Any]]:
+        return [self.table.entry(k) for k in range(len(self.table))]
+
+    @property
+    def positions(self) -> list[int]:
+        return self.table.positions.tolist()
 
     @property
     def errors(self) -> list[ResultsFinding]:
@@ -108,33 +259,71 @@ class ValidatedResults:
         return {
             "source": self.source,
             "n_entries": self.n_entries,
-            "n_valid": len(self.entries),
+            "n_valid": len(self.table),
             "has_masks": self.has_masks,
             "counts": dict(self.finding_counts),
             "findings": [f.to_dict() for f in self.findings],
         }
 
 
-def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[Any]:
-    """Yield the elements of a top-level JSON array in a file, parsing it chunk by chunk."""
-    path = Path(path)
-    decoder = json.JSONDecoder()
+def _open_results(path: Path) -> Any:
+    """The file opened for binary reading; LabglassError for what cannot be opened."""
     try:
-        fh = path.open("r", encoding="utf-8")
+        return path.open("rb")
     except FileNotFoundError:
         raise LabglassError("file not found", path=path) from None
+    except IsADirectoryError:
+        raise LabglassError("is a folder, not a results file", path=path) from None
+    except PermissionError:
+        raise LabglassError("cannot be read (permission denied)", path=path) from None
+    except OSError as exc:
+        raise LabglassError(f"cannot be read ({exc.strerror or exc})", path=path) from None
+
+
+def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[Any]:
+    """Yield the elements of a top-level JSON array in a file, parsing it chunk by chunk.
+
+    Every failure is a one-line :class:`LabglassError` naming the file and, once inside the
+    array, the element (``results[i]``): bytes that are not UTF-8, invalid or truncated JSON,
+    nesting deeper than the parser goes (never a RecursionError), a folder.
+    """
+    path = Path(path)
+    decoder = json.JSONDecoder()
+    text = codecs.getincrementaldecoder("utf-8-sig")("strict")
+    fh = _open_results(path)
     with fh:
         buf = ""
         pos = 0
         eof = False
         consumed = 0  # characters dropped from the front of buf, for error positions
+        n_read = 0  # bytes read so far, for the position of a byte that is not UTF-8
+        n_done = 0  # elements yielded: the next one is results[n_done]
 
-        def fill() -> bool:
-            nonlocal buf, pos, eof, consumed
+        def record() -> str | None:
+            return f"results[{n_done}]" if n_done or inside else None
+
+        not_utf8: list[str] = []  # the message, once a byte that is not UTF-8 is read
+
+        def fill(want: int = chunk_size) -> bool:
+            nonlocal buf, pos, eof, consumed, n_read
+            if not_utf8:  # the elements before the bad byte are read: now name the one in it
+                raise LabglassError(not_utf8[0], path=path, record=record())
             if eof:
                 return False
-            chunk = fh.read(chunk_size)
-            if not chunk:
+            raw = fh.read(want)
+            try:
+                chunk = text.decode(raw, final=not raw)
+            except UnicodeDecodeError as exc:
+                byte = exc.object[exc.start : exc.start + 1].hex()
+                not_utf8.append(
+                    f"not UTF-8 text: byte 0x{byte} at byte offset {n_read + exc.start} "
+                    "(save the file as UTF-8)"
+                )
+                codec = "utf-8-sig" if n_read == 0 else "utf-8"
+                chunk = exc.object[: exc.start].decode(codec, "ignore")
+                raw = raw or b" "
+            n_read += len(raw)
+            if not raw:
                 eof = True
                 return False
             consumed += pos
@@ -152,13 +341,17 @@ def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[
 
         def bad(what: str) -> LabglassError:
             return LabglassError(
-                f"not a JSON array of results: {what} at character {consumed + pos}", path=path
+                f"not a JSON array of results: {what} at character {consumed + pos}",
+                path=path,
+                record=record(),
             )
 
+        inside = False
         skip_ws()
         if pos >= len(buf) or buf[pos] != "[":
             raise bad("expected '['")
         pos += 1
+        inside = True
         skip_ws()
         if pos < len(buf) and buf[pos] == "]":
             pos += 1
@@ -169,9 +362,13 @@ def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[
                     try:
                         obj, end = decoder.raw_decode(buf, pos)
                     except json.JSONDecodeError:
-                        if fill():
+                        # an element longer than what is read: read as much again, so a huge
+                        # element costs a few passes, not one per chunk
+                        if fill(max(chunk_size, len(buf) - pos)):
                             continue
                         raise bad("invalid or truncated element") from None
+                    except RecursionError:
+                        raise bad("nested too deeply to be a result") from None
                     # a number may be cut at the chunk end ("0" of "0.5"): accept an element
                     # only once the character after it, a delimiter, has been read (or at EOF)
                     if (end >= len(buf) or buf[end] not in _DELIMITERS) and fill():
@@ -179,6 +376,7 @@ def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[
                     break
                 pos = end
                 yield obj
+                n_done += 1
                 skip_ws()
                 if pos >= len(buf):
                     raise bad("unterminated array")
@@ -189,6 +387,8 @@ def iter_json_array(path: str | Path, *, chunk_size: int = 1 << 20) -> Iterator[
                     pos += 1
                     break
                 raise bad(f"expected ',' or ']' but found {buf[pos]!r}")
+        inside = False
+        n_done = 0
         skip_ws()
         if pos < len(buf):
             raise bad("trailing data after the array")
@@ -221,6 +421,8 @@ def gt_index(gt: Any) -> GtIndex:
 
 
 def _as_int(v: Any) -> int | None:
+    if type(v) is int:  # the common case first
+        return v
     if isinstance(v, bool):
         return None
     if isinstance(v, int):
@@ -255,23 +457,65 @@ class _Findings:
             )
 
 
+def _finite(v: Any) -> bool:
+    """A JSON number that is finite as a float (a 400-digit integer is not: float() overflows)."""
+    if type(v) is float:
+        return math.isfinite(v)
+    if type(v) is int:
+        return -1e300 < v < 1e300
+    return False
+
+
 def _check_bbox(bbox: Any) -> list[float] | None:
+    if type(bbox) is list and len(bbox) == 4:
+        x, y, w, h = bbox
+        if (
+            type(x) is float
+            and type(y) is float
+            and type(w) is float
+            and type(h) is float
+            and math.isfinite(x + y + w + h)
+        ):  # what writers write: four finite floats
+            return bbox if w >= 0 and h >= 0 else None
     ok = (
         isinstance(bbox, list)
         and len(bbox) == 4
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in bbox)
-        and all(math.isfinite(float(v)) for v in bbox)
+        and all(_finite(v) for v in bbox)
         and float(bbox[2]) >= 0
         and float(bbox[3]) >= 0
     )
     return [float(v) for v in bbox] if ok else None
 
 
-def _check_entry(
-    e: Any, i: int, index: GtIndex | None, findings: _Findings
-) -> tuple[dict[str, Any], str] | None:
-    """One entry normalised, and its kind (``mask`` or ``box``); None after noting an error."""
-    note = findings.note
+Note = Callable[..., None]
+
+
+@dataclass
+class _Row:
+    """One entry that passed the per-entry checks; its RLE may still await the batch check."""
+
+    index: int
+    image_id: int
+    category_id: int
+    score: float
+    bbox: list[float] | None
+    counts: str | None
+    height: int
+    width: int
+    unchecked_rle: bool
+
+    @property
+    def kind(self) -> str:
+        return "box" if self.counts is None else "mask"
+
+    def key(self) -> tuple[Any, ...]:
+        """:func:`duplicate_key` of the normalised entry."""
+        geometry = self.counts if self.counts is not None else tuple(self.bbox or ())
+        return (self.image_id, self.category_id, self.score, geometry)
+
+
+def _check_entry(e: Any, i: int, index: GtIndex | None, note: Note) -> _Row | None:
+    """One entry checked and normalised; None after noting its error."""
     if not isinstance(e, dict):
         note("error", "not_object", f"entry is a {type(e).__name__}, not an object", i)
         return None
@@ -292,33 +536,42 @@ def _check_entry(
         return None
     score = e.get("score")
     if isinstance(score, bool) or not isinstance(score, (int, float)):
-        note("error", "bad_score", f"score {score!r} is not a number", i, img, cat)
+        note("error", "bad_score", f"score {_short(score)} is not a number", i, img, cat)
+        return None
+    if not _finite(score) or not 0.0 <= score <= 1.0:
+        note("error", "bad_score", f"score {_short(score)} is outside [0, 1]", i, img, cat)
         return None
     score = float(score)
-    if not math.isfinite(score) or not 0.0 <= score <= 1.0:
-        note("error", "bad_score", f"score {score!r} is outside [0, 1]", i, img, cat)
-        return None
-    out: dict[str, Any] = {"image_id": img, "category_id": cat, "score": score}
     bbox = e.get("bbox")
+    checked = None
     if bbox is not None:
         checked = _check_bbox(bbox)
         if checked is None:
-            note("error", "bad_bbox", f"bbox {bbox!r} is not [x, y, w>=0, h>=0]", i, img, cat)
+            msg = f"bbox {_short(bbox)} is not [x, y, w>=0, h>=0]"
+            note("error", "bad_bbox", msg, i, img, cat)
             return None
-        out["bbox"] = checked
     seg = e.get("segmentation")
     if seg is None:
         if bbox is None:
             note("error", "no_geometry", "entry has neither segmentation nor bbox", i, img, cat)
             return None
-        return out, "box"
+        return _Row(i, img, cat, score, checked, None, 0, 0, False)
     size = None if index is None else index.sizes[img]
-    problem, rle = _normalise_segmentation(seg, size)
+    problem, rle, deferred = _normalise_segmentation(seg, size)
     if problem is not None:
         note("error", problem[0], problem[1], i, img, cat)
         return None
-    out["segmentation"] = rle
-    return out, "mask"
+    h, w = rle["size"]
+    counts = rle["counts"]
+    if isinstance(counts, bytes):
+        counts = counts.decode("ascii")
+    return _Row(i, img, cat, score, checked, counts, h, w, deferred)
+
+
+def _short(v: Any, limit: int = 80) -> str:
+    """``repr`` of a bad value, cut so one line stays one line."""
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def duplicate_key(entry: Mapping[str, Any]) -> tuple[Any, ...]:
@@ -343,6 +596,104 @@ def drop_exact_duplicates(entries: list[dict[str, Any]]) -> tuple[list[dict[str,
             seen.add(key)
             kept.append(e)
     return kept, len(entries) - len(kept)
+
+
+class _Collector:
+    """Entries checked one by one, their RLE strings a batch at a time, into a table.
+
+    Notes are held per batch and handed on sorted by entry index, so the findings come out in
+    file order exactly as if every entry were checked completely before the next (each entry
+    has at most one finding).
+    """
+
+    def __init__(self, index: GtIndex | None, findings: _Findings) -> None:
+        self.index = index
+        self.findings = findings
+        self.table = _TableBuilder()
+        self.kinds: Counter[str] = Counter()
+        self.per_image: Counter[int] = Counter()
+        # duplicates by hash of their key (a tuple per entry would cost more than the entry);
+        # a hash shared by different keys falls back to the keys themselves
+        self.seen: dict[int, int] = {}
+        self.seen_keys: dict[tuple[Any, ...], int] = {}
+        self.rows: list[_Row] = []  # this batch
+        self.accepted: list[_Row] = []  # rows by table position, for duplicate checks
+        self.notes: list[tuple[Any, ...]] = []
+
+    def note(self, *args: Any) -> None:
+        self.notes.append(args)
+
+    def add(self, i: int, e: Any) -> None:
+        row = _check_entry(e, i, self.index, self.note)
+        if row is not None:
+            self.rows.append(row)
+        if len(self.rows) >= _RLE_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        rows = self._rows_with_valid_rle()
+        for row in rows:
+            self.kinds[row.kind] += 1
+            key = row.key()
+            first = self._first_with(key)
+            if first is not None:
+                msg = f"exact duplicate of results[{first}]"
+                self.note("error", "duplicate", msg, row.index, row.image_id, row.category_id)
+                continue
+            self.per_image[row.image_id] += 1
+            self.table.add(
+                row.image_id,
+                row.category_id,
+                row.score,
+                row.bbox,
+                row.counts,
+                row.height,
+                row.width,
+                row.index,
+            )
+        self.rows = []
+        self.notes.sort(key=lambda a: a[3])  # (severity, code, message, index, ...)
+        for args in self.notes:
+            self.findings.note(*args)
+        self.notes = []
+
+    def _rows_with_valid_rle(self) -> list[_Row]:
+        pending = [r for r in self.rows if r.unchecked_rle]
+        if not pending:
+            return self.rows
+        ok = rle_counts_ok([r.counts for r in pending], [r.height * r.width for r in pending])
+        if ok.all():
+            return self.rows
+        refused: set[int] = set()
+        for r, good in zip(pending, ok.tolist()):
+            if good:
+                continue
+            problem = rle_counts_problem(r.counts, r.height, r.width)  # type: ignore[arg-type]
+            if problem:
+                self.note("error", "undecodable_rle", problem, r.index, r.image_id, r.category_id)
+                refused.add(r.index)
+        return [r for r in self.rows if r.index not in refused]
+
+    def _first_with(self, key: tuple[Any, ...]) -> int | None:
+        """The index of an earlier accepted entry with this key (recording this one if none)."""
+        h = hash(key)
+        k = self.seen.get(h)
+        if k is None:
+            self.seen[h] = len(self.table.counts)
+            return None
+        if self._row_key(k) == key:
+            return self.table.positions[k]
+        k = self.seen_keys.get(key)
+        if k is not None:
+            return self.table.positions[k]
+        self.seen_keys[key] = len(self.table.counts)
+        return None
+
+    def _row_key(self, k: int) -> tuple[Any, ...]:
+        t = self.table
+        counts = t.counts[k]
+        geometry = counts if counts is not None else tuple(t.bboxes[4 * k : 4 * k + 4])
+        return (t.image_ids[k], t.category_ids[k], t.scores[k], geometry)
 
 
 def validate_results(
@@ -370,37 +721,21 @@ def validate_results(
         else iter(results)
     )
     findings = _Findings(max_findings_per_code)
-    entries: list[dict[str, Any]] = []
-    positions: list[int] = []
-    seen: dict[tuple, int] = {}
-    per_image: Counter[int] = Counter()
-    kinds: Counter[str] = Counter()
+    collector = _Collector(index, findings)
     n = 0
     for i, e in enumerate(stream):
         n += 1
-        checked = _check_entry(e, i, index, findings)
-        if checked is None:
-            continue
-        out, kind = checked
-        kinds[kind] += 1
-        key = duplicate_key(out)
-        if key in seen:
-            msg = f"exact duplicate of results[{seen[key]}]"
-            findings.note("error", "duplicate", msg, i, out["image_id"], out["category_id"])
-            continue
-        seen[key] = i
-        per_image[out["image_id"]] += 1
-        entries.append(out)
-        positions.append(i)
-    _note_file_findings(findings, kinds, n, index, per_image, max_dets_per_image)
+        collector.add(i, e)
+    collector.flush()
+    kinds = collector.kinds
+    _note_file_findings(findings, kinds, n, index, collector.per_image, max_dets_per_image)
     return ValidatedResults(
-        entries=entries,
+        table=collector.table.finish(),
         findings=findings.stored,
         n_entries=n,
         has_masks=kinds["mask"] > 0 or not kinds["box"],
         source=source,
         finding_counts=dict(findings.counts),
-        positions=positions,
     )
 
 
@@ -456,50 +791,80 @@ def _rle_size(size: Any, *, positive: bool) -> tuple[int, int] | None:
     return h, w
 
 
+def _own_size_problem(h: int, w: int) -> str | None:
+    """Without a GT, the RLE's own size is what gets decoded: it must be a size an image has."""
+    try:
+        check_image_size(w, h)
+    except LabglassError as exc:
+        return f"RLE size [{h}, {w}]: {exc.message}"
+    return None
+
+
+def _polygon_problem(part: Any, h: int, w: int) -> str | None:
+    if not isinstance(part, list) or len(part) < 6 or len(part) % 2:
+        return "polygon parts need an even number (>= 6) of numbers"
+    if not all(_finite(v) for v in part):
+        return "polygon parts need an even number (>= 6) of numbers"
+    # a vertex far outside the image would make the rasteriser walk (and allocate) the whole
+    # line to it
+    xs, ys = part[0::2], part[1::2]
+    mx, my = COORDINATE_MARGIN * w, COORDINATE_MARGIN * h
+    if min(xs) < -mx or max(xs) > w + mx or min(ys) < -my or max(ys) > h + my:
+        return (
+            f"polygon vertex lies more than {COORDINATE_MARGIN:g} image size(s) outside the "
+            f"{w}x{h} image"
+        )
+    return None
+
+
 def _normalise_segmentation(
     seg: Any, size: tuple[int, int] | None
-) -> tuple[tuple[str, str] | None, dict[str, Any]]:
+) -> tuple[tuple[str, str] | None, dict[str, Any], bool]:
+    """(problem, normalised RLE, whether its compressed counts still await the batch check)."""
     if isinstance(seg, dict):
         # against a GT a negative size is reported as a size mismatch
         own = _rle_size(seg.get("size"), positive=size is None)
         counts = seg.get("counts")
         if own is None:
-            return ("undecodable_rle", f"RLE size {seg.get('size')!r} is not [height, width]"), {}
+            msg = f"RLE size {_short(seg.get('size'))} is not [height, width]"
+            return ("undecodable_rle", msg), {}, False
         if size is not None and own != size:
             h, w = size
-            return ("mask_size", f"mask size {seg['size']} differs from the image's [{h}, {w}]"), {}
+            msg = f"mask size {_short(seg['size'])} differs from the image's [{h}, {w}]"
+            return ("mask_size", msg), {}, False
         h, w = own
-        if isinstance(counts, str):
-            problem = rle_counts_problem(counts, h, w)
+        if size is None:
+            problem = _own_size_problem(h, w)
             if problem:
-                return ("undecodable_rle", problem), {}
-            return None, {"size": [h, w], "counts": counts}
+                return ("undecodable_rle", problem), {}, False
+        if isinstance(counts, str):
+            return None, {"size": [h, w], "counts": counts}, True
         if isinstance(counts, list):
             if not all(_as_int(v) is not None and v >= 0 for v in counts):
-                return ("undecodable_rle", "uncompressed RLE counts must be integers >= 0"), {}
+                msg = "uncompressed RLE counts must be integers >= 0"
+                return ("undecodable_rle", msg), {}, False
             if sum(counts) != h * w:
                 msg = f"RLE runs cover {sum(counts)} pixels, the image has {h * w}"
-                return ("undecodable_rle", msg), {}
-            return None, mask_ops.uncompressed_to_rle({"size": [h, w], "counts": counts})
-        return ("undecodable_rle", "RLE counts must be a string or a list of integers"), {}
+                return ("undecodable_rle", msg), {}, False
+            rle = mask_ops.uncompressed_to_rle({"size": [h, w], "counts": counts})
+            return None, rle, False
+        msg = "RLE counts must be a string or a list of integers"
+        return ("undecodable_rle", msg), {}, False
     if isinstance(seg, list):
         if size is None:
             msg = "a polygon segmentation needs the GT's image size; give an RLE instead"
-            return ("bad_polygon", msg), {}
+            return ("bad_polygon", msg), {}, False
         polys = []
         for part in seg:
-            if (
-                not isinstance(part, list)
-                or len(part) < 6
-                or len(part) % 2
-                or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in part)
-            ):
-                return ("bad_polygon", "polygon parts need an even number (>= 6) of numbers"), {}
+            problem = _polygon_problem(part, *size)
+            if problem:
+                return ("bad_polygon", problem), {}, False
             polys.append(mask_ops.as_polygon(part))
         if not polys:
-            return ("bad_polygon", "empty polygon list"), {}
-        return None, mask_ops.polygons_to_rle(polys, *size)
-    return ("undecodable_rle", "segmentation must be an RLE dict or a polygon list"), {}
+            return ("bad_polygon", "empty polygon list"), {}, False
+        return None, mask_ops.polygons_to_rle(polys, *size), False
+    msg = "segmentation must be an RLE dict or a polygon list"
+    return ("undecodable_rle", msg), {}, False
 
 
 def load_results(results: str | Path | Iterable[Any], gt: Any, **kwargs: Any) -> ValidatedResults:

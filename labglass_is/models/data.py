@@ -84,8 +84,11 @@ def file_sha256(path: str | Path) -> str:
 
 def read_image(image_dir: Path, img: Image) -> np.ndarray:
     """The BGR image of a dataset record; LabglassError if it is missing or the wrong size."""
+    from ..io.image_files import read_image_cv2
+
     path = image_dir / img.file_name
-    data = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    # an image within the size limits, checked before OpenCV allocates anything for it
+    data = read_image_cv2(path, cv2.IMREAD_COLOR, record=f"image id {img.id}")
     if data is None:
         raise LabglassError(
             "image file is missing or unreadable", path=path, record=f"image id {img.id}"

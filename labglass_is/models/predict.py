@@ -205,8 +205,10 @@ def predict_folder(
         if not files:
             raise LabglassError("no images (.jpg/.jpeg/.png/.bmp) in folder", path=folder)
 
+        from ..io.image_files import read_image_cv2
+
         def _read(p: Path):
-            im = cv2.imread(str(p), cv2.IMREAD_COLOR)
+            im = read_image_cv2(p, cv2.IMREAD_COLOR)
             if im is None:
                 raise LabglassError("unreadable image", path=p)
             return im

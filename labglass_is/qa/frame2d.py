@@ -45,10 +45,17 @@ def encoded_image_bytes(path: Path) -> tuple[bytes, str] | None:
         data = path.read_bytes()
     except (FileNotFoundError, IsADirectoryError, PermissionError):
         return None
+    from ..io.image_files import ImageFileError, decode_image_cv2, probe_image_bytes
+
     kind = media_type(path)
-    if kind is not None:
-        return data, kind
-    pixels = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        if kind is not None:
+            # the viewer decodes these bytes itself: no image, or a bomb, never reaches it
+            probe_image_bytes(data, path=path, exif=False)
+            return data, kind
+        pixels = decode_image_cv2(data, cv2.IMREAD_UNCHANGED, path=path)
+    except ImageFileError:
+        return None
     if pixels is None:
         return None
     ok, buf = cv2.imencode(".png", pixels)

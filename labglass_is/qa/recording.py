@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import sys
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -23,11 +22,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from ..dataset import Dataset, Image
 from ..errors import LabglassError
 from ..predictions import InstancePredictions
+from ..progress import Progress
 from ..taxonomy import Taxonomy
 from . import entities as E
 from .annotation_context import annotation_context
@@ -169,13 +168,14 @@ def _open_part(path: Path, part: int, *, has_3d: bool, has_predictions: bool, ta
     return rec, Path(tmp)
 
 
-def _close_part(rec, tmp: Path, path: Path) -> None:
+def _close_part(rec, tmp: Path, path: Path | None) -> None:
     rec.flush()
     rec.disconnect()
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is not what a shared output should carry
-    os.replace(tmp, path)
+    if path is not None:
+        os.replace(tmp, path)
 
 
 def _gt_centroids(image: Image, gt: GroundTruth) -> tuple[np.ndarray, list[int], list[str | None]]:
@@ -334,9 +334,9 @@ def first_pass(inputs: QAInputs, settings: QASettings) -> FirstPass:
     gt_rays: dict[str, SceneRays] = {v.scene_id: SceneRays() for v in inputs.views}
     pred_rays: dict[str, SceneRays] = {v.scene_id: SceneRays() for v in inputs.views}
     if preds is not None or posed:
-        frames = tqdm(
-            inputs.ds.images, desc="qa: scoring", disable=not settings.progress, file=sys.stderr
-        )
+        frames = Progress(
+            len(inputs.ds.images), "qa: scoring", unit="img", enabled=settings.progress
+        ).wrap(inputs.ds.images)
         for img in frames:
             if preds is None and img.id not in posed:
                 continue
@@ -488,9 +488,13 @@ def write_part(
     settings: QASettings,
     cursor: LogCursor,
     on_frame: Callable[[], None],
-) -> None:
+    *,
+    publish: bool = True,
+) -> Path:
     """Write one recording file: the frames of ``chunk``, which start at ``part * max_frames``
-    in the recording's order. An interrupted part leaves no file behind."""
+    in the recording's order. An interrupted part leaves no file behind. Returns ``path``; with
+    ``publish=False`` the finished temporary file instead, for the caller to rename onto
+    ``path`` once every part is complete."""
     rec, tmp = _open_part(
         path,
         part,
@@ -509,7 +513,8 @@ def write_part(
             )
             log_frame_3d(rec, img, gt, pred, score, inputs, first, cursor)
             on_frame()
-        _close_part(rec, tmp, path)
+        _close_part(rec, tmp, path if publish else None)
+        return path if publish else tmp
     except BaseException:
         with contextlib.suppress(Exception):
             rec.disconnect()
@@ -590,10 +595,25 @@ def build_qa_recording(
         )
     )
     n = settings.max_frames
-    with tqdm(total=len(ordered), desc="qa: logging", disable=not progress, file=sys.stderr) as bar:
-        for part, path in enumerate(paths):
-            chunk = ordered[part * n : (part + 1) * n]
-            write_part(part, path, chunk, inputs, first, settings, cursor, lambda: bar.update(1))
+    # The parts are one output: each is finished under a temporary name and all are renamed
+    # into place at the end, so an error or a kill never leaves new parts beside old ones.
+    done: list[Path] = []
+    try:
+        with Progress(len(ordered), "qa: logging", unit="img", enabled=progress) as bar:
+            for part, path in enumerate(paths):
+                chunk = ordered[part * n : (part + 1) * n]
+                tmp = write_part(
+                    part, path, chunk, inputs, first, settings, cursor, lambda: bar.update(1),
+                    publish=False,
+                )  # fmt: skip
+                done.append(tmp)
+        for tmp, path in zip(done, paths):
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp in done:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+        raise
     cursor.report.scenes = list(cursor.scene_summaries.values())
     return cursor.report
 

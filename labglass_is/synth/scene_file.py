@@ -21,7 +21,6 @@ triangulation inherits (docs/synth.md).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +33,7 @@ from ..errors import LabglassError
 from ..geometry.camera import Intrinsics, project
 from ..geometry.centroids import mask_centroid
 from ..taxonomy import Taxonomy, default_taxonomy
+from ..userfiles import read_json
 from .meshes import MESH_GENERATOR, build_mesh
 from .scene import Backdrop, Scene, SceneObject
 
@@ -284,12 +284,9 @@ def read_scene(path: str | Path) -> SceneRecord:
     """Read and validate a scene file; any problem raises LabglassError naming the record."""
     p = Path(path)
     rd = _Reader(p)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise LabglassError("scene file not found", path=p) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise LabglassError(f"not valid JSON ({exc.__class__.__name__})", path=p) from None
+    if not p.exists():
+        raise LabglassError("scene file not found", path=p)
+    doc = read_json(p)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise LabglassError(f"not a scene file (format is not {FORMAT!r})", path=p)
     if doc.get("version") != VERSION:

@@ -1,0 +1,200 @@
+"""The framework baselines run the real frameworks: train one step, predict, score.
+
+SOLOv2-light R18, YOLACT R50 and PointRend R50 through MMDetection 3.3 (on mmcv-lite with the
+ops stand-in), Mask R-CNN R50-FPN through torchvision, all from random initialisation on a tiny
+COCO split of 128 px images; each is then scored through ``bench``'s runner as ``labglass bench
+run`` would. Skipped with the install command when the framework is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from labglass_is.adapters import Adapter, load_adapter
+from labglass_is.adapters.mmdet_models import INSTALL
+from labglass_is.errors import LabglassError
+from labglass_is.predictions import InstancePredictions
+from labglass_is.taxonomy import default_taxonomy
+
+SIZE = 128
+TAX = default_taxonomy()
+
+
+def _write_split(root: Path, name: str, n: int, seed: int) -> Path:
+    """``n`` dark frames with two bright quadrilaterals each, of the first two categories."""
+    rng = np.random.default_rng(seed)
+    images, anns = [], []
+    for i in range(n):
+        img = np.full((SIZE, SIZE, 3), 30, np.uint8)
+        for k in range(2):
+            cx, cy = rng.uniform(0.3, 0.7, 2) * SIZE
+            r = SIZE * rng.uniform(0.12, 0.2)
+            pts = np.array([[cx - r, cy - r], [cx + r, cy - 0.8 * r], [cx, cy + r]])
+            cv2.fillPoly(img, [pts.round().astype(np.int32)], (200, 80 + 90 * k, 40))
+            x0, y0 = pts.min(0)
+            x1, y1 = pts.max(0)
+            anns.append(
+                {
+                    "id": len(anns) + 1,
+                    "image_id": seed * 100 + i + 1,
+                    "category_id": TAX.ids[k],
+                    "segmentation": [pts.ravel().round(2).tolist()],
+                    "area": float(cv2.contourArea(pts.astype(np.float32))),
+                    "bbox": [float(x0), float(y0), float(x1 - x0), float(y1 - y0)],
+                    "iscrowd": 0,
+                }
+            )
+        file_name = f"{name}_{i}.png"
+        cv2.imwrite(str(root / "images" / file_name), img)
+        images.append(
+            {"id": seed * 100 + i + 1, "file_name": file_name, "width": SIZE, "height": SIZE}
+        )
+    path = root / f"{name}.json"
+    doc = {"images": images, "annotations": anns, "categories": TAX.to_coco()}
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.fixture(scope="module")
+def split(tmp_path_factory) -> tuple[Path, Path, Path]:
+    root = tmp_path_factory.mktemp("frameworks")
+    (root / "images").mkdir()
+    return _write_split(root, "train", 4, seed=1), _write_split(root, "test", 2, seed=2), root
+
+
+def _train(adapter: str, split, tmp_path, **train_kw):
+    from labglass_is.bench.framework_train import train_framework
+
+    train, _, root = split
+    kw = {"image_size": SIZE, "max_iters": 1, "batch_size": 2, **train_kw}
+    res = train_framework(adapter, train, root / "images", tmp_path / "train", **kw)
+    assert res.weights.is_file() and res.iterations >= 1 and res.adapter == adapter
+    return res
+
+
+def _score(adapter: str, weights: Path, split, tmp_path, settings=None):
+    from labglass_is.bench.runner import BenchRun, run_benchmark
+
+    _, test, root = split
+    ad = load_adapter(adapter, weights=weights, settings=settings)
+    assert isinstance(ad, Adapter) and ad.name == adapter
+    img = cv2.imread(str(root / "images" / "test_0.png"))
+    (pred,) = ad.predict([img])
+    assert isinstance(pred, InstancePredictions) and pred.image_size == (SIZE, SIZE)
+    assert set(pred.category_ids.tolist()) <= set(TAX.ids)
+    assert np.all((pred.scores >= 0) & (pred.scores <= 1))
+    run = ad.forward_only(img)
+    assert run is not None and run() is not None
+
+    rec = run_benchmark(
+        BenchRun(gt=test, images=root / "images", out=tmp_path / "r.json", timing=False),
+        adapter=ad,
+    )
+    meta = rec["model"]
+    assert rec["adapter"] == adapter and rec["data"]["n_images"] == 2
+    assert meta["weights_sha256"] and meta["params"] > 1_000_000
+    ap = rec["headline"]["mAP50_95"]
+    assert ap is not None and 0.0 <= ap <= 100.0
+    return ad, rec
+
+
+def _train_and_score(adapter: str, split, tmp_path, settings=None, **train_kw):
+    res = _train(adapter, split, tmp_path, **train_kw)
+    return (res, *_score(adapter, res.weights, split, tmp_path, settings))
+
+
+def _need_mmdet():
+    pytest.importorskip("mmdet", reason=f"MMDetection not installed: {INSTALL}")
+    pytest.importorskip("mmengine", reason=f"mmengine not installed: {INSTALL}")
+    pytest.importorskip("mmcv", reason=f"mmcv-lite not installed: {INSTALL}")
+
+
+def test_solov2_light_trains_predicts_and_scores(split, tmp_path):
+    _need_mmdet()
+    # a wall-clock budget of 0 s stops mmengine's loop after its first iteration
+    res, ad, rec = _train_and_score(
+        "solo",
+        split,
+        tmp_path,
+        config="solov2/solov2-light_r18_fpn_ms-3x_coco.py",
+        max_iters=5,
+        time_budget_s=0.0,
+    )
+    assert res.iterations == 1 and "max 5, wall-clock cap 0 s" in res.budget
+    assert rec["model"]["framework"] == "mmdet" and rec["model"]["framework_version"] == "3.3.0"
+    assert rec["model"]["model"] == "solov2/solov2-light_r18_fpn_ms-3x_coco.py"
+    assert rec["model"]["input_size"] == [96, 128]  # a 4:3 frame is seen SIZE wide
+    assert "stand-in" in rec["model"]["settings"]["mmcv_ops"]
+    assert tuple(ad.model.dataset_meta["classes"]) == tuple(TAX.names)
+    # the checkpoint records its config: the adapter needs no config file, and refuses another
+    # family's
+    with pytest.raises(LabglassError, match="not a PointRend"):
+        load_adapter("pointrend", weights=res.weights)
+
+
+def test_yolact_trains_predicts_and_scores(split, tmp_path):
+    _need_mmdet()
+    _, ad, rec = _train_and_score("yolact", split, tmp_path)
+    assert type(ad).__name__ == "MMDetYolactAdapter"
+    assert rec["predictions"]["n"] > 0  # YOLACT keeps its top-k even untrained
+
+
+def test_pointrend_trains_predicts_and_scores(split, tmp_path):
+    _need_mmdet()
+    # nms and RoIAlign (forward and backward) run through the stand-in ops
+    # an untrained model keeps 100 boxes, each refined point by point: cap them for speed
+    _, ad, rec = _train_and_score("pointrend", split, tmp_path, settings={"max_per_img": 10})
+    assert type(ad).__name__ == "MMDetPointRendAdapter"
+    assert 0 < rec["predictions"]["n"] <= 2 * 10
+    assert rec["model"]["model"].startswith("point_rend/")
+
+
+def test_maskrcnn_trains_from_the_cli_predicts_and_scores(split, tmp_path, run_cli):
+    pytest.importorskip("torchvision", reason="torchvision not installed: pip install torchvision")
+    train, _, root = split
+    args = ["bench", "train", "--adapter", "maskrcnn", "--data", train, "--images", root / "images"]
+    more = ["--imgsz", SIZE, "--iters", 3, "--time-budget-min", 0, "--batch", 2, "--json"]
+    code, out, err = run_cli(*args, "--out", tmp_path / "train", *more)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["iterations"] == 1 and "wall-clock cap 0 s" in summary["budget"]
+    code, _, err = run_cli(*args[:-1], tmp_path / "missing", "--out", tmp_path / "o", *more)
+    assert code == 1 and "image folder not found" in err and len(err.strip().splitlines()) == 1
+    ad, rec = _score("maskrcnn", Path(summary["weights"]), split, tmp_path)
+    assert rec["model"]["framework"] == "torchvision" and rec["model"]["input_size"] == [96, 128]
+    assert rec["notes"] and "maskrcnn_resnet50_fpn" in rec["notes"][-1]
+
+
+def test_checkpoints_not_of_our_training_are_named(tmp_path):
+    _need_mmdet()
+    import torch
+
+    foreign = tmp_path / "foreign.pth"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(LabglassError, match="records no config"):
+        load_adapter("solo", weights=foreign)
+    with pytest.raises(LabglassError, match="not a labglass_is maskrcnn checkpoint"):
+        load_adapter("maskrcnn", weights=foreign)
+    with pytest.raises(LabglassError, match="MMDetection config not found"):
+        load_adapter("solo", weights=foreign, model_config=tmp_path / "nope.py")
+
+
+def test_bench_train_offers_exactly_the_trainable_adapters():
+    from labglass_is.bench.framework_train import FRAMEWORK_ADAPTERS
+    from labglass_is.cli import build_parser
+
+    def sub(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return action.choices[name]
+
+    train = sub(sub(build_parser(), "bench"), "train")
+    choices = next(a.choices for a in train._actions if a.dest == "adapter")
+    assert tuple(choices) == FRAMEWORK_ADAPTERS
+    ns = train.parse_args(["--adapter", "yolact", "--data", "d", "--images", "i", "--out", "o"])
+    assert (ns.iters, ns.imgsz, ns.batch, ns.time_budget_min) == (1000, 640, 2, None)

@@ -1,0 +1,83 @@
+"""Only frames that survive the duplicate pass are encoded, and the output does not depend on
+it: a tiny memory budget (frames forgotten, then decoded again) and a kept frame deleted by
+hand give the same manifest and the same image bytes as a plain run."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import pytest
+
+from labglass_is.frames import FrameFilterConfig, extract_frames, read_manifest
+from labglass_is.frames import video as video_mod
+from labglass_is.frames.synthetic import make_static_video
+from tests.conftest import fixture_path
+
+CFG = FrameFilterConfig(min_interval_s=0)
+
+
+def _images(out: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in (out / "images").iterdir()}
+
+
+@pytest.fixture(scope="module")
+def static(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A still camera with walkers (most candidates are near-duplicates), extracted once."""
+    root = tmp_path_factory.mktemp("static")
+    path = root / "static.mp4"
+    make_static_video(path, seconds=12, size=(256, 192), fps=10.0, walkers=3)
+    out = root / "plain"
+    extract_frames([path], out, CFG, progress=False)
+    return path, out
+
+
+def test_only_kept_frames_are_written(static: tuple[Path, Path]) -> None:
+    _, out = static
+    entries = read_manifest(out)
+    assert set(_images(out)) == {Path(e.file).name for e in entries}
+    parked = out / ".labglass_frames" / "parked"
+    # the duplicates were never encoded, so there is nothing to park
+    assert not parked.exists() or not any(parked.rglob("*.jpg"))
+    report = (out / "extraction_report.json").read_text()
+    assert '"duplicate"' in report  # the pass did drop frames
+
+
+def test_a_tiny_memory_budget_changes_nothing(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path, plain = static
+    # one frame of 256x192 is 147 kB: the pass runs, forgets and writes again and again
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
+    out = tmp_path / "tiny"
+    extract_frames([path], out, CFG, progress=False)
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)
+
+
+def test_a_lost_kept_frame_is_decoded_again(tmp_path: Path) -> None:
+    video = fixture_path("lab_video", "graduated_cylinder_848x464.mp4")
+    out = tmp_path / "out"
+    extract_frames([video], out, FrameFilterConfig(), progress=False)
+    before = _images(out)
+    lost = sorted((out / "images").iterdir())[2]
+    lost.unlink()
+    report = extract_frames([video], out, FrameFilterConfig(), progress=False)
+    assert report.videos[0].resumed  # not redone: the one frame was decoded again
+    assert _images(out) == before
+
+
+def test_a_lost_frame_of_a_vanished_video_is_a_one_line_error(tmp_path: Path) -> None:
+    from labglass_is.errors import LabglassError
+
+    video = tmp_path / "v.mp4"
+    shutil.copy(fixture_path("lab_video", "graduated_cylinder_848x464.mp4"), video)
+    out = tmp_path / "out"
+    extract_frames([video], out, FrameFilterConfig(), progress=False)
+    sorted((out / "images").iterdir())[0].unlink()
+    other = tmp_path / "other.mp4"
+    make_static_video(other, seconds=2, size=(128, 96), fps=10.0)
+    video.unlink()
+    with pytest.raises(LabglassError, match="cannot be decoded again"):
+        extract_frames([other], out, FrameFilterConfig(), progress=False)
