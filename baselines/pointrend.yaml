@@ -1,4 +1,7 @@
 # PointRend (Mask R-CNN R50-FPN + point head) through detectron2.
+# The adapter also runs it through MMDetection 3.3.0 (configs/point_rend, on mmcv-lite with the
+# torchvision stand-ins for nms and RoIAlign) when the model config is an mmdet .py or a checkpoint
+# of `labglass bench train --adapter pointrend`; this file describes the detectron2 route.
 name: pointrend
 adapter: pointrend
 framework: detectron2 v0.6

@@ -1,4 +1,6 @@
 # YOLACT from the upstream checkout.
+# Without `checkout` in its settings the adapter runs YOLACT through MMDetection 3.3.0 instead
+# (configs/yolact; a checkpoint of `labglass bench train --adapter yolact`).
 name: yolact
 adapter: yolact
 framework: yolact (PyTorch, upstream checkout)

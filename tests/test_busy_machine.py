@@ -27,7 +27,10 @@ BUDGET_MIN = 0.75
 
 @pytest.fixture(scope="module")
 def burners() -> Iterator[None]:
-    procs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(2)]
+    from labglass_is.threads import usable_cores
+
+    # two on this project's 2-core machine: one per usable core, so every core is taken
+    procs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(max(2, usable_cores()))]
     try:
         yield
     finally:

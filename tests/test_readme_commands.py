@@ -29,7 +29,8 @@ NOT_RUN_HERE = {
     "pip install torch==2.13.0": "set-up: CI runs it (.ci/run installs from the project's files)",
     "pip install -e .": "set-up: CI installs the package",
     "pip install torch==2.14.1 torchvision==0.29.1": "set-up: CI runs it",
-    'pip install -e ".[dev,onnx,ultralytics]"': "set-up: CI runs it",
+    'pip install --no-deps "mmengine==0.10.7" "mmcv-lite==2.1.0"': "set-up: CI runs it",
+    'pip install -e ".[dev,onnx,ultralytics,baselines]"': "set-up: CI runs it",
     "python -m pytest -q": "the test command itself (CI)",
     "labglass demo": "the 5-minute demo: tests/test_demo_pipeline.py and test_busy_machine.py "
     "run it in smaller sizes",

@@ -248,14 +248,24 @@ def _announced_frames(path: Path) -> int:
 
 
 class _Bars:
-    """An overall bar plus one bar per video in flight (tqdm, on stderr)."""
+    """On a terminal, an overall bar plus one bar per video in flight (tqdm, on stderr);
+    elsewhere one timed line every ~10 s for all videos (:class:`~labglass_is.progress.Progress`),
+    as a stack of redrawn bars in a log file is unreadable."""
 
     def __init__(self, enabled: bool, totals: dict[str, int]):
-        self.enabled = enabled
+        import sys
+
+        from ..progress import Progress
+
         self.totals = totals
         self.bars: dict[str, Any] = {}
         self.overall = None
-        if enabled:
+        self.lines: Progress | None = None
+        terminal = sys.stderr.isatty()
+        if enabled and not terminal:
+            self.lines = Progress(sum(totals.values()) or None, "frames", unit="frame")
+        self.enabled = enabled and terminal
+        if self.enabled:
             from tqdm import tqdm
 
             self._tqdm = tqdm
@@ -268,6 +278,8 @@ class _Bars:
             )
 
     def advance(self, video_id: str, n: int) -> None:
+        if self.lines is not None:
+            self.lines.update(n)
         if not self.enabled:
             return
         if video_id not in self.bars:
@@ -292,6 +304,8 @@ class _Bars:
             bar.close()
         if self.overall is not None:
             self.overall.close()
+        if self.lines is not None:
+            self.lines.close()
 
 
 def _clean_temp_files(folder: Path) -> None:

@@ -258,7 +258,7 @@ def _read_one(
 
 
 def load_labelme(
-    src: Path | list[Path], *, image_root: Path | None = None, allow_outside_root: bool = False
+    src: Path | list[Path], *, image_root: Path | None = None, allow_outside_root: bool = True
 ) -> tuple[Dataset, Notes]:
     """Read LabelMe files onto their own label set (ids 1..N in first-seen order).
 
@@ -267,7 +267,10 @@ def load_labelme(
     folder of the files). Image ids come from ``labglass_image_id`` when every file has a
     distinct one (files written by :func:`write_labelme`), else 1..N in file order. An
     ``imagePath`` that leads to a file outside ``image_root`` (``..``, an absolute path, a
-    symlink) is refused unless ``allow_outside_root``.
+    symlink) is refused when ``allow_outside_root`` is False. It is True by default: labelme
+    saves ``../images/a.jpg`` for a JSON kept apart from its image (this project's synthetic
+    scenes are laid out so), and reading only names the file; the conversion turns it off where
+    the writer would pull the file's bytes into the output (docs/reliability.md).
     """
     files = list_files(src, (".json",), "LabelMe JSON files")
     if image_root is None:

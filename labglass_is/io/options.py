@@ -62,7 +62,8 @@ class LabelmeReadOptions(ReadOptions):
     ``imagePath`` that leads outside it (``..``, an absolute path, a symlink out)."""
 
     image_root: Path | None = None
-    allow_outside_root: bool = False
+    # True: reading only names an image; convert turns it off where the writer pulls the bytes
+    allow_outside_root: bool = True
 
 
 @dataclass(frozen=True)

@@ -323,7 +323,7 @@ def match_and_score(
     """BF, slender BF and mIoU (at the threshold and along the sweep); nothing for boxes."""
     if not validated.has_masks:
         return MatchScores()
-    from tqdm import tqdm
+    from ..progress import Progress
 
     table = validated.table
     by_image = table.rows_by_image()
@@ -331,8 +331,15 @@ def match_and_score(
     n_curve = len(settings.curve_tolerances)
     tallies = _Tallies({}, {s: {} for s in settings.sweep}, n_curve)
     per_image = []
-    disable = None if settings.progress is None else not settings.progress
-    for img in tqdm(truth.images, desc="matching", unit="img", disable=disable):
+    # None: a bar on a terminal, and off one a line every ~10 s only for a long evaluation
+    bar = Progress(
+        len(truth.images),
+        "matching",
+        unit="img",
+        enabled=settings.progress is not False,
+        silent_if_quick=settings.progress is None,
+    )
+    for img in bar.wrap(truth.images):
         preds = _pred_regions(table, by_image.get(img.id, none))
         per_image.append(_match_image(img, preds, settings, tallies))
     scores = aggregate(
@@ -491,7 +498,8 @@ def evaluate(
     tolerance curve use predictions with ``score >= score_threshold``; mAP uses all of them
     (pycocotools, maxDets 100); ``score_sweep`` thresholds get BF / BF-matched / mIoU too;
     ``boundary_ap`` adds Boundary AP (Cheng et al., slower: one erosion per mask).
-    ``progress``: a tqdm bar on stderr (None: only when stderr is a terminal).
+    ``progress``: a bar on a terminal, timed lines elsewhere (None: lines only when the
+    evaluation runs longer than ~10 s; False: nothing).
     Raises :class:`LabglassError` if the results have any validation error.
 
     Example::
