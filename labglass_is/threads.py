@@ -121,11 +121,14 @@ class ThreadPlan:
         }
 
 
-def plan_threads(requested: str | int | None = None, workers: int = 0) -> ThreadPlan:
-    """Decide the thread count for a job (nothing is changed yet; see :func:`apply_threads`)."""
+def plan_threads(
+    requested: str | int | None = None, workers: int = 0, *, sample_s: float = 0.2
+) -> ThreadPlan:
+    """Decide the thread count for a job (nothing is changed yet; see :func:`apply_threads`).
+    ``sample_s``: how long ``auto`` samples the CPU counters (shorter for quick commands)."""
     choice = parse_threads(requested)
     cores = usable_cores()
-    load = busy_cores() if choice == AUTO else 0.0
+    load = busy_cores(sample_s) if choice == AUTO else 0.0
     if choice == LIBRARY_DEFAULT:
         return ThreadPlan(None, workers, cores, load, "library defaults (--threads torch)")
     if choice == AUTO:
@@ -144,24 +147,27 @@ def plan_threads(requested: str | int | None = None, workers: int = 0) -> Thread
     return ThreadPlan(choice, workers, cores, load, f"--threads {choice}")
 
 
-def apply_threads(plan: ThreadPlan) -> ThreadPlan:
-    """Set torch's intra-op threads and OpenCV's threads to the plan (where imported or cheap
-    to import); the libraries' defaults stay where the plan says so."""
+def apply_threads(plan: ThreadPlan, libraries: tuple[str, ...] = ("torch", "cv2")) -> ThreadPlan:
+    """Set the intra-op threads of ``libraries`` (torch, OpenCV; those installed) to the plan;
+    their defaults stay where the plan says so. A job that never runs torch names only cv2,
+    so that it does not import torch for nothing."""
     if plan.threads is None:
         return plan
     os.environ.setdefault("OMP_NUM_THREADS", str(plan.threads))
-    try:
-        import torch
-    except ImportError:
-        pass
-    else:
-        torch.set_num_threads(plan.threads)
-    try:
-        import cv2
-    except ImportError:
-        pass
-    else:
-        cv2.setNumThreads(plan.threads)
+    if "torch" in libraries:
+        try:
+            import torch
+        except ImportError:
+            pass
+        else:
+            torch.set_num_threads(plan.threads)
+    if "cv2" in libraries:
+        try:
+            import cv2
+        except ImportError:
+            pass
+        else:
+            cv2.setNumThreads(plan.threads)
     return plan
 
 

@@ -59,17 +59,21 @@ def test_busy_machine_trains_within_budget_and_reports_progress(burners, tmp_pat
         "bench",
         "--train-minutes",
         str(BUDGET_MIN),
+        "--train-epochs",
+        "100",  # more than the budget allows: the budget must stop the run
         "--train-steps",
         "0",
     )
-    assert res.returncode == 0, res.stderr[-3000:]
     err = res.stderr
+    assert "Traceback" not in err, err[-3000:]
     # threads chosen for the busy machine: both cores are taken by the burners
     assert re.search(r"== threads: 1 \(auto: \d+ usable cores, [\d.]+ busy\)", err), err[:500]
     summary = json.loads((tmp_path / "demo" / "demo_summary.json").read_text())
     train = next(s for s in summary["stages"] if s["name"] == "train")
     assert train["numbers"]["epochs completed"] >= 1, train
+    assert not train["problems"], train
     run = json.loads((Path(train["outputs"]["run"]) / "summary.json").read_text())
+    assert run["stop_reason"] == "budget", run
     assert run["session_s"] <= BUDGET_MIN * 60 * 1.05, run
     assert run["threads"] == 1
     # progress on a non-terminal: epoch lines from training, lines from scoring and timing
@@ -77,7 +81,10 @@ def test_busy_machine_trains_within_budget_and_reports_progress(burners, tmp_pat
     assert re.search(r"^predict: .*img", err, re.M), err[-2000:]
     assert re.search(r"^timing .*call", err, re.M), err[-2000:]
     assert "\r" not in err  # lines, not a redrawn bar
-    assert summary["degraded"] == []
+    # the exit code says whether a stage produced nothing usable (a barely trained model may
+    # still predict nothing at the deployment threshold), and the summary names it
+    assert (res.returncode == 0) == (summary["degraded"] == []), (res.returncode, summary)
+    assert "train" not in summary["degraded"]
 
 
 def test_busy_machine_untrained_model_fails_the_demo(burners, tmp_path):

@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="time budget of the train stage, validation included (default 5; --quick: none)",
     )
     p.add_argument(
+        "--train-epochs", type=int, help="epochs of the train stage (default 12; --quick: 2)"
+    )
+    p.add_argument(
         "--train-steps",
         type=int,
         help="optimiser-step budget of the train stage (--quick: 6; 0: no step budget)",
@@ -72,6 +75,8 @@ def _run(args: argparse.Namespace) -> int:
         cfg = replace(cfg, n_scenes=args.scenes)
     if args.train_minutes is not None:
         cfg = replace(cfg, train_minutes=args.train_minutes or None)
+    if args.train_epochs is not None:
+        cfg = replace(cfg, train_epochs=args.train_epochs)
     if args.train_steps is not None:
         cfg = replace(cfg, train_steps=args.train_steps or None)
     summary = run_demo(cfg)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import LabglassError
+from ..threads import add_threads_flag
 from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_progress
 
 
@@ -42,6 +43,7 @@ def register(sub) -> None:
     )
     p.add_argument("--plots", default=None, help="write figures (PNG) into this folder")
     p.add_argument("--no-map", action="store_true", help="skip mAP (COCOeval)")
+    add_threads_flag(p)
     p.add_argument(
         "--boundary-ap", action="store_true", help="add Boundary AP (Cheng et al.; slower)"
     )
@@ -50,9 +52,12 @@ def register(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..metrics.evaluate import evaluate
+    from ..threads import apply_threads, plan_threads
 
     refuse_overwriting_inputs(args, [Path(args.gt), Path(args.pred)], folders=("plots",))
+    # BF runs on OpenCV; a short sample, as a whole evaluation can take under two seconds
+    apply_threads(plan_threads(args.threads, sample_s=0.05), libraries=("cv2",))
+    from ..metrics.evaluate import evaluate
 
     slender = None if args.slender is None else args.slender.split(",")
     if not 0 < args.iou_threshold <= 1:

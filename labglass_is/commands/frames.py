@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..frames.config import FrameFilterConfig, settings_flags
+from ..threads import add_threads_flag
 from ._output import add_output_flags, emit, refuse_overwriting_inputs, show_progress
 
 
@@ -38,8 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--workers",
         type=int,
         default=None,
-        help="videos decoded in parallel processes (default: min(4, CPUs, videos))",
+        help="videos decoded in parallel processes, each on one OpenCV thread (default: "
+        "min(4, --threads, videos))",
     )
+    add_threads_flag(o)
     o.add_argument(
         "--restart",
         action="store_true",
@@ -51,16 +54,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..frames import extract_frames
+    from ..threads import apply_threads, plan_threads
 
     refuse_overwriting_inputs(args, args.videos, folders=("out",))
     config = FrameFilterConfig(**{s.field: getattr(args, s.field) for s in settings_flags()})
-    workers = args.workers or min(4, os.cpu_count() or 1, len(args.videos))
+    plan = plan_threads(args.threads)
+    workers = args.workers or min(4, plan.threads or os.cpu_count() or 1, len(args.videos))
+    if workers <= 1:
+        apply_threads(plan, libraries=("cv2",))
     report = extract_frames(
         args.videos,
         args.out,
         config,
         workers=workers,
-        progress=show_progress(args) and sys.stderr.isatty(),
+        progress=show_progress(args),
         restart=args.restart,
     )
     for v in report.problems:

@@ -407,7 +407,7 @@ def _run_pool(
         with ProcessPoolExecutor(
             max_workers=min(workers, len(todo)),
             mp_context=ctx,
-            initializer=die_with_parent,
+            initializer=_worker_init,
             initargs=watch,
         ) as pool:
             futures: dict[Future, str] = {
@@ -422,6 +422,14 @@ def _run_pool(
                     f.result()  # a crash in a worker is a bug: let it surface
                     bars.done(futures[f])
             _drain(q, bars)
+
+
+def _worker_init(parent_pid: int) -> None:
+    """A video worker: dies with its parent, and runs OpenCV on one thread, as the workers
+    themselves are the parallelism (``workers`` processes x the default one thread per core
+    would oversubscribe the cores; docs/conventions.md "Threads")."""
+    die_with_parent(parent_pid)
+    cv2.setNumThreads(1)
 
 
 def die_with_parent(parent_pid: int) -> None:

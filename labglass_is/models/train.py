@@ -251,14 +251,17 @@ def plot_results(run_dir: Path, rows: list[dict[str, Any]]) -> Path | None:
     x = [r["epoch"] for r in rows]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for k in (*LOSS_KEYS, "total"):
-        axes[0].plot(x, [r[f"train_{k}"] for r in rows], label=k, marker=".")
-    axes[0].set(title="training loss (mean per step)", xlabel="epoch", yscale="log")
+        axes[0].plot(x, [r[f"train_{k}"] for r in rows], label=k, marker="o" if len(x) < 3 else ".")
+    title = "training loss (mean per step)"
+    if len(rows) == 1:  # e.g. a budget stop in the first epoch: one point, said so
+        title += ": one epoch, no curve yet"
+    axes[0].set(title=title, xlabel="epoch", yscale="log")
     axes[0].legend(fontsize=8)
     plotted = False
     for k in ("mAP50", "mAP50_95", "box_mAP50", "box_mAP50_95", "BF", "slender_BF"):
         pts = [(r["epoch"], r[k]) for r in rows if r.get(k) not in (None, "")]
         if pts:
-            axes[1].plot(*zip(*pts), label=k, marker=".")
+            axes[1].plot(*zip(*pts), label=k, marker="o" if len(pts) < 3 else ".")
             plotted = True
     axes[1].set(title="validation (percent)", xlabel="epoch", ylim=(0, 100))
     if plotted:
