@@ -404,9 +404,17 @@ def stage_bench(cfg: DemoConfig, st: DemoState) -> StageOutput:
     st.predictions = record_path.parent / record["predictions"]["path"]
     h = record["headline"]
     problems = []
+    scores = [h.get(k) for k in ("BF", "mAP50", "mAP50_95")]
     if not record["predictions"]["n"]:
         problems.append("the trained model predicted no instance on the test split")
         st.predictions = None
+    elif all(not v for v in scores):
+        # predictions that score 0 on every metric measure nothing: say so, do not rank them
+        problems.append(
+            f"the model's {record['predictions']['n']} predictions score 0 on BF, mAP50 and "
+            f"mAP50:95: trained too little ({st.train_budget}) to measure anything; give the "
+            "train stage more time (--train-minutes)"
+        )
     return StageOutput(
         problems=problems,
         outputs={

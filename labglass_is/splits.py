@@ -454,8 +454,7 @@ def split_dataset(
     group_of = image_groups(ds, group_by)
     groups = sorted(set(group_of.values()))
     counts, images, cat_ids = _counts_matrix(ds, groups, group_of)
-    slender_ids = ds.taxonomy.slender_ids()
-    slender = np.array([cid in slender_ids for cid in cat_ids])
+    slender = _slender_mask(ds, cat_ids)
 
     assign = _stratify(counts, images, r, slender, random.Random(seed))
     assign = _local_search(assign, counts, images, r, slender, random.Random(seed + 1))
@@ -481,6 +480,18 @@ def split_dataset(
     if "image" in parse_group_by(group_by):
         report.warnings.insert(0, IMAGE_GROUP_WARNING)
     return SplitResult(splits, assignment, group_of, group_split, report)
+
+
+def _slender_mask(ds: Dataset, cat_ids: list[int]) -> np.ndarray:
+    """Which categories are slender: the dataset's own flags, else (a COCO file stores none)
+    the project taxonomy's, matched by name as the evaluator matches them."""
+    from .taxonomy import slender_names
+
+    own = ds.taxonomy.slender_ids()
+    by_name = slender_names()
+    return np.array(
+        [cid in own or ds.taxonomy.by_id(cid).name in by_name for cid in cat_ids], dtype=bool
+    )
 
 
 def _unspreadable_categories(

@@ -116,3 +116,31 @@ def test_a_healthy_run_exits_zero(tmp_path, monkeypatch, run_cli):
     _fake_stages(monkeypatch, [])
     code, out, _ = run_cli("demo", "--out", tmp_path, "--quiet")
     assert code == 0 and "DEGRADED" not in out and "BF: 1.00" in out
+
+
+def test_predictions_that_score_zero_everywhere_degrade_the_benchmark(tmp_path, monkeypatch):
+    """2,160 predictions with BF, mAP50 and mAP50:95 all 0 measure nothing: the stage says so
+    instead of putting the row on the board as a result."""
+    from labglass_is import demo
+    from labglass_is.bench import measured
+
+    cfg = DemoConfig.for_mode(tmp_path, quick=True)
+    name = f"edge-yolo-{cfg.train_model}-{cfg.train_size}-demo"
+
+    def fake_benchmark(gt, images, weights, board, **kw):
+        rec = {
+            "predictions": {"n": 2160, "path": "p.json"},
+            "headline": {"BF": 0.0, "slender_BF": 0.0, "mAP50": 0.0, "mAP50_95": 0.0},
+            "timing": {"end_to_end_ms": {"median": 70.0}},
+        }
+        (board / "results").mkdir(parents=True)
+        (board / "results" / f"{name}.json").write_text(json.dumps(rec))
+        return type("Build", (), {"readme": board / "README.md", "plot": None})()
+
+    monkeypatch.setattr(measured, "run_demo_benchmark", fake_benchmark)
+    st = demo.DemoState(out=tmp_path)
+    st.split_files = {"test": tmp_path / "test.json"}
+    st.images, st.weights, st.train_budget = tmp_path, tmp_path / "w.pt", "12 epochs"
+    out = demo.stage_bench(cfg, st)
+    assert out.problems and "score 0 on BF, mAP50 and mAP50:95" in out.problems[0]
+    assert out.numbers["predictions"] == 2160
