@@ -53,6 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from .progress import silence
+
+    was_silenced = silence(bool(getattr(args, "quiet", False)))
     try:
         return int(args.func(args) or 0)
     except LabglassError as exc:
@@ -72,6 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # last resort for a file-system failure no write site turned into a LabglassError
         print(f"labglass {args.command}: error: {_os_error_line(exc)}", file=sys.stderr)
         return 1
+    finally:
+        silence(was_silenced)  # in-process callers (tests, notebooks) get their state back
 
 
 def _os_error_line(exc: OSError) -> str:

@@ -17,6 +17,16 @@ T = TypeVar("T")
 #: seconds between two progress lines when stderr is not a terminal
 LINE_EVERY_S = 10.0
 
+#: set by the CLI for ``--quiet``: every Progress of the command shows nothing
+_silenced = False
+
+
+def silence(on: bool) -> bool:
+    """Turn every progress report off (``--quiet``) or back on; returns the previous state."""
+    global _silenced
+    before, _silenced = _silenced, bool(on)
+    return before
+
 
 def _duration(seconds: float) -> str:
     if seconds < 90:
@@ -48,7 +58,7 @@ class Progress:
     ) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled
+        self.enabled = enabled and not _silenced
         self.every_s = every_s
         self.n = 0
         self.note = ""
@@ -61,7 +71,7 @@ class Progress:
         self.silent_if_quick = silent_if_quick
         self._lines = 0
         is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        if enabled and (is_tty if terminal is None else terminal):
+        if self.enabled and (is_tty if terminal is None else terminal):
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream)

@@ -37,3 +37,23 @@ def test_disabled_prints_nothing_and_a_terminal_gets_a_bar():
     for _ in Progress(3, "bar", stream=tty, terminal=True).wrap(range(3)):
         pass
     assert "3/3" in tty.getvalue() and "\r" in tty.getvalue()  # tqdm's redraws
+
+
+def test_quiet_silences_every_progress_of_a_command(capsys):
+    """``--quiet`` reaches progress reports deep in the library (readers, writers), which take
+    no flag of their own; the CLI puts the previous state back afterwards."""
+    from labglass_is.cli import main
+    from labglass_is.progress import Progress, silence
+
+    assert silence(True) is False
+    bar = Progress(3, "job", terminal=False, every_s=0.0)
+    bar.update(3)
+    bar.close()
+    assert capsys.readouterr().err == ""
+    silence(False)
+    code = main(["validate", "no-such-file.json", "--quiet"])  # an error: still restored
+    assert code == 1 and silence(False) is False
+    loud = Progress(1, "job", terminal=False)
+    loud.update()
+    loud.close()
+    assert "job: 1/1" in capsys.readouterr().err

@@ -115,6 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="wall-clock cap per training run, minutes (same for every config)",
     )
     a.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
+    a.add_argument("--quiet", action="store_true", help="no progress reporting")
     a.add_argument("--repeats", type=int, default=50, help="timed calls per row (default 50)")
     a.add_argument("--warmup", type=int, default=10, help="untimed warm-up calls (default 10)")
     a.add_argument(
@@ -326,7 +327,7 @@ def _register_train(bsub: argparse._SubParsersAction) -> None:
     t.add_argument("--batch", type=int, default=2, help="images per iteration (default 2)")
     t.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    add_output_flags(t, what="training summary")
+    add_output_flags(t, what="training summary", progress=True)
     t.set_defaults(func=_train)
 
 

@@ -71,6 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--report", type=Path, help="also save the conversion report as JSON here")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress reporting")
     p.add_argument("--label-attribute", help="VIA: the region attribute holding the label")
     p.add_argument(
         "--default-label",

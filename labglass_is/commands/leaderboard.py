@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     v.add_argument("root", type=Path, nargs="?", default=Path("leaderboard"))
     v.add_argument("--atol", type=float, default=1e-9, help="absolute tolerance (default 1e-9)")
-    add_output_flags(v)
+    add_output_flags(v, progress=True)
     v.add_argument(
         "--rescore",
         action="store_true",

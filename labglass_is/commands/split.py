@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-audit", action="store_true", help="skip the audit after splitting")
     add_overwrite_flag(p)
-    add_output_flags(p)
+    add_output_flags(p, progress=True)
     p.set_defaults(func=_run_in_root)
 
 

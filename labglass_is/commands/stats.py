@@ -19,6 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--title", default=None, help="card title (default: from the input name)")
     add_overwrite_flag(p)
+    p.add_argument("--quiet", action="store_true", help="no progress reporting")
     p.set_defaults(func=_run)
 
 

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=200,
         help="print at most this many findings (all go to --json / --report)",
     )
-    add_output_flags(p, what="summary and every finding")
+    add_output_flags(p, what="summary and every finding", progress=True)
     p.set_defaults(func=_run_in_root)
 
 
