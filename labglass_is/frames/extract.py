@@ -263,7 +263,9 @@ class _Bars:
         self.lines: Progress | None = None
         terminal = sys.stderr.isatty()
         if enabled and not terminal:
-            self.lines = Progress(sum(totals.values()) or None, "frames", unit="frame")
+            self.lines = Progress(
+                sum(totals.values()) or None, "frames", unit="frame", silent_if_quick=True
+            )
         self.enabled = enabled and terminal
         if self.enabled:
             from tqdm import tqdm
