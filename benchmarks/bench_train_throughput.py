@@ -3,10 +3,13 @@
 Same synthetic training split (640x480 frames), image size, batch, thread count and optimiser
 (Adam 1e-3) for every model, all from scratch on CPU. Setup costs (building the model, reading
 and converting the data, Ultralytics' dataset cache) are cancelled by timing each trainer twice,
-for ``--epochs`` and for ``--epochs + 1`` epochs, and dividing the extra epoch's images by the
-extra wall time. Ultralytics runs with ``val=False`` and its default augmentation (mosaic and
-all), ours with its default (flip, brightness/contrast): the data work differs, and the ratio
-says what a user gets from each trainer's defaults (the models' FLOPs: docs/model.md).
+for ``--epochs`` and for ``--epochs + --extra`` epochs, and dividing the extra epochs' images by
+the extra wall time. With few images an epoch is shorter than the setup's run-to-run variation
+(measured: 30 images, one extra epoch, gave 0 s for one trainer): keep ``--extra`` epochs of
+the default split well above a minute. Ultralytics runs with ``val=False`` and its default
+augmentation (mosaic and all), ours with its default (flip, brightness/contrast): the data work
+differs, and the ratio says what a user gets from each trainer's defaults (the models' FLOPs:
+docs/model.md).
 
     python benchmarks/bench_train_throughput.py [--imgsz 256] [--batch 8] [--threads 2]
         [--models baseline,full-fast] [--ultralytics yolov8n-seg.yaml,yolo11n-seg.yaml]
@@ -73,7 +76,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--epochs", type=int, default=1, help="the shorter run's epochs")
-    ap.add_argument("--scenes", type=int, default=8)
+    ap.add_argument("--extra", type=int, default=3, help="epochs added in the longer run")
+    ap.add_argument("--scenes", type=int, default=16)
     ap.add_argument("--models", default="baseline,full-fast")
     ap.add_argument("--ultralytics", default="yolov8n-seg.yaml,yolo11n-seg.yaml")
     args = ap.parse_args()
@@ -93,7 +97,7 @@ def main() -> None:
         print(
             f"training images/s: {n_train} training images (640x480), imgsz {args.imgsz}, batch "
             f"{args.batch}, {args.threads} threads, from scratch; extra-epoch timing "
-            f"({args.epochs} vs {args.epochs + 1} epochs); load before {_load()}"
+            f"({args.epochs} vs {args.epochs + args.extra} epochs); load before {_load()}"
         )
         rows = []
         trainers = [("ours", m) for m in args.models.split(",") if m] + [
@@ -102,10 +106,14 @@ def main() -> None:
         for kind, name in trainers:
             run = _ours if kind == "ours" else _ultralytics
             t_short = run(split, work, name, args.epochs, args)
-            t_long = run(split, work, name, args.epochs + 1, args)
-            extra = max(t_long - t_short, 1e-9)
-            rows.append((kind, name, n_train / extra, t_short, t_long))
-            print(f"  {name}: {t_short:.1f} s / {t_long:.1f} s -> {n_train / extra:.2f} img/s")
+            t_long = run(split, work, name, args.epochs + args.extra, args)
+            extra = t_long - t_short
+            if extra < 5.0:
+                print(f"  {name}: {t_short:.1f} s / {t_long:.1f} s: unmeasurable, raise --extra")
+                continue
+            ips = n_train * args.extra / extra
+            rows.append((kind, name, ips, t_short, t_long))
+            print(f"  {name}: {t_short:.1f} s / {t_long:.1f} s -> {ips:.2f} img/s")
         ref = next((r[2] for r in rows if r[0] == "ultralytics"), None)
         print(f"\n{'model':>22} {'img/s':>7} {'vs first Ultralytics':>21}")
         for _kind, name, ips, _, _ in rows:
