@@ -26,6 +26,7 @@ whose perceptual hashes are within a threshold, plus any group found in two spli
 
 from __future__ import annotations
 
+import os
 import random
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -614,10 +615,20 @@ def _image_hash(root: Path, file_name: str, record: str) -> int:
         raise LabglassError(
             "image not found (pass --images with the image root)", path=path, record=record
         )
-    gray = read_image_cv2(path, cv2.IMREAD_GRAYSCALE, record=record)
-    if gray is None:
-        raise LabglassError("not a readable image", path=path, record=record)
-    return imagehash.phash(imagehash.analysis_image(gray))
+    st = path.stat()
+    # clustering from pixels and the leak audit hash the same images in one run: decode each
+    # file once (keyed by its size and mtime, so an image changed in between is hashed again)
+    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns)
+    if key not in _HASHES:
+        gray = read_image_cv2(path, cv2.IMREAD_GRAYSCALE, record=record)
+        if gray is None:
+            raise LabglassError("not a readable image", path=path, record=record)
+        _HASHES[key] = imagehash.phash(imagehash.analysis_image(gray))
+    return _HASHES[key]
+
+
+#: pHash of every image file hashed in this process: (real path, size, mtime) -> hash
+_HASHES: dict[tuple[str, int, int], int] = {}
 
 
 def cluster_from_images(

@@ -2,11 +2,11 @@
 
 Torch and OpenCV start one intra-op thread per core and spin them for every operator. On a
 machine where other work already occupies the cores, every parallel region then waits for its
-slowest thread to be scheduled: measured on 2 cores at load 10, ``labglass predict`` on 3
-images took 107 s with torch's default threads and 32 s with one. So the default here is the
-number of cores this process may use *that are not already busy*: the cores in its CPU
-affinity mask less those other work keeps busy (sampled from the kernel's CPU counters for
-0.2 s), at least one. ``--threads N`` overrides it.
+slowest thread to be scheduled: testers measured ``labglass predict`` on 3 images at load 10
+on 2 cores taking 107 s with torch's default threads and 32 s with one (issue #16). So the
+default here is the number of cores this process may use *that are not already busy*: the
+cores in its CPU affinity mask less those other work keeps busy (sampled from the kernel's CPU
+counters for 0.2 s), at least one. ``--threads N`` overrides it.
 
 DataLoader workers are processes of their own; a job with ``workers`` of them gets that many
 fewer intra-op threads, so the two never add up to more than the usable cores.
@@ -108,7 +108,7 @@ class ThreadPlan:
     threads: int | None  # None: the libraries' own defaults were left alone
     workers: int
     cores: int
-    load: float
+    busy: float  # cores other work kept busy when the plan was made
     reason: str
 
     def to_dict(self) -> dict[str, Any]:
@@ -116,7 +116,7 @@ class ThreadPlan:
             "threads": self.threads,
             "workers": self.workers,
             "usable_cores": self.cores,
-            "busy_cores": round(self.load, 2),
+            "busy_cores": round(self.busy, 2),
             "reason": self.reason,
         }
 
@@ -128,15 +128,15 @@ def plan_threads(
     ``sample_s``: how long ``auto`` samples the CPU counters (shorter for quick commands)."""
     choice = parse_threads(requested)
     cores = usable_cores()
-    load = busy_cores(sample_s) if choice == AUTO else 0.0
+    busy = busy_cores(sample_s) if choice == AUTO else 0.0
     if choice == LIBRARY_DEFAULT:
-        return ThreadPlan(None, workers, cores, load, "library defaults (--threads torch)")
+        return ThreadPlan(None, workers, cores, busy, "library defaults (--threads torch)")
     if choice == AUTO:
-        n = auto_threads(workers, cores=cores, load=load)
-        why = f"auto: {cores} usable cores, {load:.1f} busy"
+        n = auto_threads(workers, cores=cores, load=busy)
+        why = f"auto: {cores} usable cores, {busy:.1f} busy"
         if workers:
             why += f", {workers} loader workers"
-        return ThreadPlan(n, workers, cores, load, why)
+        return ThreadPlan(n, workers, cores, busy, why)
     assert isinstance(choice, int)
     if choice + workers > cores:
         print(
@@ -144,7 +144,7 @@ def plan_threads(
             f"{cores} usable cores; expect contention",
             file=sys.stderr,
         )
-    return ThreadPlan(choice, workers, cores, load, f"--threads {choice}")
+    return ThreadPlan(choice, workers, cores, busy, f"--threads {choice}")
 
 
 def apply_threads(plan: ThreadPlan, libraries: tuple[str, ...] = ("torch", "cv2")) -> ThreadPlan:

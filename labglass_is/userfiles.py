@@ -118,7 +118,7 @@ def parse_json(
     if expect is not None and not isinstance(doc, expect):
         want = "a JSON object" if expect is dict else "a JSON array"
         raise LabglassError(
-            f"top level must be {want}, got {_json_type(doc)}", path=path, record=record
+            f"top level must be {want}, got {json_type(doc)}", path=path, record=record
         )
     return doc
 
@@ -153,7 +153,8 @@ def parse_yaml(text: str, path: Path | str) -> Any:
         raise LabglassError("YAML nested too deep to read", path=path) from None
 
 
-def _json_type(v: Any) -> str:
+def json_type(v: Any) -> str:
+    """How a JSON value is named in a message ('an object', 'a number', ...)."""
     if isinstance(v, dict):
         return "an object"
     if isinstance(v, list):

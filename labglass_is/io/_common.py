@@ -21,6 +21,7 @@ from ..label_map import IGNORE_ALL_ID, IGNORE_LABEL
 from ..userfiles import (  # noqa: F401  (re-exported)
     decode_utf8,
     json_depth,
+    json_type,
     parse_json,
     read_json,
     read_json_text,
@@ -59,25 +60,11 @@ class WriteReport:
     notes: list[str] = field(default_factory=list)
 
 
-def _json_type(v: Any) -> str:
-    if isinstance(v, dict):
-        return "an object"
-    if isinstance(v, list):
-        return "an array"
-    if isinstance(v, str):
-        return "a string"
-    if v is None:
-        return "null"
-    if isinstance(v, bool):
-        return "a boolean"
-    return "a number"
-
-
 def number(v: Any, path: Path, rec: str, what: str) -> float:
     """A finite JSON number (bools and strings refused, as they are always a mistake here)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise RecordError(
-            f"{what} must be a number, got {_json_type(v)} {str(v)[:20]!r}",
+            f"{what} must be a number, got {json_type(v)} {str(v)[:20]!r}",
             code="invalid_number",
             path=path,
             record=rec,
@@ -165,7 +152,7 @@ def points_array(v: Any, path: Path, rec: str) -> np.ndarray:
     """``[[x, y], ...]`` -> (N, 2) float array, refusing anything that is not finite numbers."""
     if not isinstance(v, list):
         raise RecordError(
-            f"points must be a list, got {_json_type(v)}",
+            f"points must be a list, got {json_type(v)}",
             code="invalid_coordinates",
             path=path,
             record=rec,
