@@ -55,6 +55,7 @@ def test_a_row_is_trained_under_the_budget_and_scored_with_its_curve(campaign):
         board / "README.md"
     ).read_text()
     assert t["core_s"] > 0 and t["steps"] >= 1
+    assert t["load_1min"]["samples"] >= 1 and t["load_1min"]["max"] >= 0
     assert t["n_train"] == len(
         json.loads((work / "split_mini_val2" / "train.json").read_text())["images"]
     )

@@ -429,7 +429,10 @@ def _run_one(
     if trained is None:
         log(f"campaign: training {name} ({b.line()})")
         t0, cpu0 = time.perf_counter(), _cpu_seconds()
-        trained = _train_row(row, b, data, run, done)
+        with LoadSampler() as load:
+            trained = _train_row(row, b, data, run, done)
+        # a wall-clock budget is only fair if nothing else took the cores: say how busy it was
+        trained["load_1min"] = load.summary()
         trained["n_train"] = data.n_train
         trained["key"] = key
         trained["wall_s"] = round(time.perf_counter() - t0, 1)
@@ -494,6 +497,39 @@ def _seed_table(
         budget_override=b.line(),
     )
     return write_ablation_table(table_rows, cfg).path
+
+
+class LoadSampler:
+    """The 1-minute load average, sampled every ``every_s`` seconds while a training runs."""
+
+    def __init__(self, every_s: float = 30.0) -> None:
+        import threading
+
+        self.every_s = every_s
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        import os
+
+        while True:
+            self.samples.append(round(os.getloadavg()[0], 2))
+            if self._stop.wait(self.every_s):
+                return
+
+    def __enter__(self) -> LoadSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def summary(self) -> dict[str, float | int]:
+        s = self.samples or [0.0]
+        return {"mean": round(sum(s) / len(s), 2), "max": max(s), "samples": len(self.samples),
+                "every_s": self.every_s}  # fmt: skip
 
 
 def _cpu_seconds() -> float:
