@@ -3,6 +3,7 @@ and against ``ffmpeg -vf mpdecimate`` where ffmpeg is installed.
 
     python benchmarks/bench_frames.py [--seconds 20] [--repeats 5] [--keep DIR]
     python benchmarks/bench_frames.py --whole-process [--minutes 10] [--shorts 30] [--repeats 3]
+        [--static-size 768x576] [--exhaustive]
 
 The second form times ``labglass frames`` as a user runs it (a fresh process) against a fresh
 process that only decodes the same files, on a long static camera, a long moving one, many short
@@ -159,15 +160,24 @@ _DECODE_ONLY = (
 )
 
 
-def whole_process_suite(minutes: float, shorts: int, repeats: int, work: Path) -> None:
+def whole_process_suite(
+    minutes: float,
+    shorts: int,
+    repeats: int,
+    work: Path,
+    static_size: tuple[int, int] = (768, 576),
+    exhaustive: bool = False,
+) -> None:
     """``labglass frames`` (a fresh process) against a fresh process that only decodes the same
-    files with OpenCV, on: a long static camera with walkers (OpenCV's vtest.avi kind), a long
-    hand-held moving camera, many short videos in one call, and the real fixture."""
+    files with OpenCV, on: a long static camera with walkers (OpenCV's vtest.avi kind, at its
+    768x576 by default), a long hand-held moving camera, many short videos in one call, and the
+    real fixture. ``exhaustive`` adds the static video with ``--dup-neighbours 0`` (every kept
+    frame compared with every other: the rule before the bound)."""
     from labglass_is.frames.synthetic import make_moving_video, make_static_video
 
     static = work / "static_long.mp4"
     moving = work / "moving_long.mp4"
-    n_static = make_static_video(static, seconds=60 * minutes, size=(384, 288), fps=10.0)
+    n_static = make_static_video(static, seconds=60 * minutes, size=static_size, fps=10.0)
     n_moving = make_moving_video(moving, seconds=60 * minutes, size=(320, 240), fps=15.0)
     short_dir = work / "shorts"
     short_dir.mkdir(exist_ok=True)
@@ -176,20 +186,24 @@ def whole_process_suite(minutes: float, shorts: int, repeats: int, work: Path) -
         p = short_dir / f"short_{k:03d}.mp4"
         make_paused_video(p, seconds=4.0, size=(320, 240), fps=15.0, seed=k)
         short_paths.append(p)
-    suites = [
-        (f"static camera {minutes:g} min 384x288", [static], n_static),
-        (f"moving camera {minutes:g} min 320x240", [moving], n_moving),
-        (f"{shorts} short videos 4 s 320x240", short_paths, 60 * shorts),
+    sw, sh = static_size
+    suites: list[tuple[str, list[Path], int, list[str]]] = [
+        (f"static camera {minutes:g} min {sw}x{sh}", [static], n_static, []),
+        (f"moving camera {minutes:g} min 320x240", [moving], n_moving, []),
+        (f"{shorts} short videos 4 s 320x240", short_paths, 60 * shorts, []),
     ]
+    if exhaustive:
+        suites.insert(1, ("  same, --dup-neighbours 0", [static], n_static,
+                          ["--dup-neighbours", "0"]))  # fmt: skip
     real = REAL_VIDEO / "graduated_cylinder_848x464.mp4"
     if real.is_file():
-        suites.append(("real fixture 848x464 (287 frames)", [real], 287))
+        suites.append(("real fixture 848x464 (287 frames)", [real], 287, []))
     print(f"\nwhole process, median of {repeats}: labglass frames vs OpenCV decode-only")
     print(
         f"  {'footage':36s} {'frames':>6s} {'decode s':>9s} {'frames s':>9s} "
-        f"{'dec fps':>8s} {'frames fps':>10s} {'ratio':>6s} {'cpu ratio':>9s}"
+        f"{'dec fps':>8s} {'frames fps':>10s} {'ratio':>6s} {'cpu ratio':>9s} {'kept':>5s}"
     )
-    for name, paths, n in suites:
+    for name, paths, n, extra in suites:
         dec_w, dec_c, fr_w, fr_c = [], [], [], []
         for _ in range(repeats):
             w, c = _timed([sys.executable, "-c", _DECODE_ONLY, *map(str, paths)])
@@ -198,14 +212,16 @@ def whole_process_suite(minutes: float, shorts: int, repeats: int, work: Path) -
             out = work / "out"
             shutil.rmtree(out, ignore_errors=True)
             cmd = [sys.executable, "-m", "labglass_is", "frames", *map(str, paths)]
-            w, c = _timed([*cmd, "--out", str(out), "--quiet"])
+            w, c = _timed([*cmd, "--out", str(out), "--quiet", *extra])
             fr_w.append(w)
             fr_c.append(c)
+        with (out / "manifest.jsonl").open() as fh:
+            kept = sum(1 for _ in fh)
         dw, dc = statistics.median(dec_w), statistics.median(dec_c)
         fw, fc = statistics.median(fr_w), statistics.median(fr_c)
         print(
             f"  {name:36s} {n:6d} {dw:9.2f} {fw:9.2f} {n / dw:8.0f} {n / fw:10.0f} "
-            f"{fw / dw:6.2f} {fc / dc:9.2f}"
+            f"{fw / dw:6.2f} {fc / dc:9.2f} {kept:5d}"
         )
 
 
@@ -221,13 +237,24 @@ def main() -> int:
     )
     ap.add_argument("--minutes", type=float, default=10.0, help="whole-process: long videos")
     ap.add_argument("--shorts", type=int, default=30, help="whole-process: short videos")
+    ap.add_argument(
+        "--static-size", default="768x576", help="whole-process: static video WxH (vtest.avi's)"
+    )
+    ap.add_argument(
+        "--exhaustive",
+        action="store_true",
+        help="whole-process: also the static video with --dup-neighbours 0 (quadratic)",
+    )
     args = ap.parse_args()
     if args.whole_process:
         with open("/proc/loadavg") as fh:
             print(f"OpenCV {cv2.__version__}, load average {fh.read().split()[:3]}")
         work = Path(tempfile.mkdtemp(prefix="bench_frames_wp_"))
         try:
-            whole_process_suite(args.minutes, args.shorts, args.repeats, work)
+            sw, sh = (int(v) for v in args.static_size.lower().split("x"))
+            whole_process_suite(
+                args.minutes, args.shorts, args.repeats, work, (sw, sh), args.exhaustive
+            )
         finally:
             shutil.rmtree(work, ignore_errors=True)
         with open("/proc/loadavg") as fh:

@@ -58,7 +58,8 @@ def _run(args: argparse.Namespace) -> int:
 
     refuse_overwriting_inputs(args, args.videos, folders=("out",))
     config = FrameFilterConfig(**{s.field: getattr(args, s.field) for s in settings_flags()})
-    plan = plan_threads(args.threads)
+    # a short sample of the CPU counters: on a short video the default 0.2 s was a tenth of the run
+    plan = plan_threads(args.threads, sample_s=0.05)
     workers = args.workers or min(4, plan.threads or os.cpu_count() or 1, len(args.videos))
     if workers <= 1:
         apply_threads(plan, libraries=("cv2",))

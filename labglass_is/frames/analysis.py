@@ -86,22 +86,46 @@ def _window_sums(x: np.ndarray) -> np.ndarray:
 
 
 class SsimStats:
-    """What SSIM needs of one grey thumbnail, computed once however many pairs it is in."""
+    """What SSIM needs of one grey thumbnail, computed once however many pairs it is in: the
+    float32 terms of the screen at once, the float64 ones of the exact value when first asked
+    for (most frames of a still camera are only ever screened)."""
 
-    __slots__ = ("image", "mean", "var", "image32", "mean32", "var32")
+    __slots__ = ("_thumb", "_exact", "image32", "mean32", "lum32", "con32")
 
     def __init__(self, thumb: np.ndarray):
-        x = np.asarray(thumb, dtype=np.float64)
         n = float(_WIN * _WIN)
-        self.image = x
-        self.mean = _window_sums(x) / n
-        self.var = _COV_NORM * (_window_sums(x * x) / n - self.mean * self.mean)
+        self._thumb = thumb
+        self._exact: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         x32 = np.asarray(thumb, dtype=np.float32)
         self.image32 = x32
         self.mean32 = _window_sums(x32) * np.float32(1 / n)
-        self.var32 = np.float32(_COV_NORM) * (
+        var32 = np.float32(_COV_NORM) * (
             _window_sums(x32 * x32) * np.float32(1 / n) - self.mean32 * self.mean32
         )
+        # each frame's half of the estimate's denominator terms, so a pair only adds them
+        self.lum32 = self.mean32 * self.mean32 + np.float32(_C1 / 2)
+        self.con32 = var32 + np.float32(_C2 / 2)
+
+    def _exact_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._exact is None:
+            x = np.asarray(self._thumb, dtype=np.float64)
+            n = float(_WIN * _WIN)
+            mean = _window_sums(x) / n
+            var = _COV_NORM * (_window_sums(x * x) / n - mean * mean)
+            self._exact = (x, mean, var)
+        return self._exact
+
+    @property
+    def image(self) -> np.ndarray:
+        return self._exact_terms()[0]
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self._exact_terms()[1]
+
+    @property
+    def var(self) -> np.ndarray:
+        return self._exact_terms()[2]
 
 
 # How far below a threshold a float32 estimate must lie for the pair to be decided without the
@@ -113,16 +137,20 @@ SCREEN_MARGIN = 0.01
 
 
 def ssim_estimate(a: SsimStats, b: SsimStats) -> float:
-    """:func:`ssim_of` in float32, three times faster: only to rule pairs out (see
-    ``SCREEN_MARGIN``)."""
-    uxy = _window_sums(a.image32 * b.image32) * np.float32(1 / (_WIN * _WIN))
-    t = a.mean32 * b.mean32
-    vxy = np.float32(_COV_NORM) * (uxy - t)
-    num = (2 * t + np.float32(_C1)) * (2 * vxy + np.float32(_C2))
-    den = (a.mean32 * a.mean32 + b.mean32 * b.mean32 + np.float32(_C1)) * (
-        a.var32 + b.var32 + np.float32(_C2)
-    )
-    return float((num / den).mean(dtype=np.float64))
+    """:func:`ssim_of` in float32, several times faster: only to rule pairs out (see
+    ``SCREEN_MARGIN``). In OpenCV's array operations, because the screen is most of the
+    near-duplicate pass on a still camera and numpy's temporaries cost half as much again."""
+    uxy_sum = cv2.boxFilter(
+        cv2.multiply(a.image32, b.image32), -1, (_WIN, _WIN), normalize=False,
+        borderType=cv2.BORDER_CONSTANT,
+    )[_WIN // 2 : -(_WIN // 2), _WIN // 2 : -(_WIN // 2)]  # fmt: skip
+    t = cv2.multiply(a.mean32, b.mean32)
+    n = _WIN * _WIN
+    # 2 * vxy + C2, with vxy = COV_NORM * (sum / n - t)
+    cs = cv2.addWeighted(uxy_sum, 2 * _COV_NORM / n, t, -2 * _COV_NORM, _C2)
+    lum = cv2.addWeighted(t, 2.0, t, 0.0, _C1)
+    den = cv2.multiply(cv2.add(a.lum32, b.lum32), cv2.add(a.con32, b.con32))
+    return float(cv2.mean(cv2.divide(cv2.multiply(lum, cs), den))[0])
 
 
 def ssim_of(a: SsimStats, b: SsimStats) -> float:

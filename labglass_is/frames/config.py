@@ -49,7 +49,9 @@ class FrameFilterConfig:
     5. Global near-duplicate pass over the kept frames of all videos: pairs within
        ``dup_hamming`` (default 8) bits of pHash whose SSIM on ``ssim_width`` (default 128) px
        wide thumbnails is at least ``dup_ssim`` (default 0.9) are duplicates; the sharpest of
-       each set stays, the others are dropped as ``duplicate``.
+       each set stays, the others are dropped as ``duplicate``. A frame is compared with at
+       most ``dup_neighbours`` (default 8; 0 = all) of the kept frames within ``dup_hamming``,
+       the most alike first (docs/frames.md, "Near-duplicates").
 
     Kept frames are grouped into near-duplicate clusters (the split groups): frames within
     ``cluster_hamming`` (default 8) bits of pHash, linked transitively. ``analysis_width``
@@ -103,6 +105,12 @@ class FrameFilterConfig:
     dup_ssim: float = _setting(
         0.9, "--dup-ssim", "filters", "global pass: SSIM that confirms a duplicate"
     )
+    dup_neighbours: int = _setting(
+        8,
+        "--dup-neighbours",
+        "filters",
+        "global pass: kept frames compared per frame, most alike first (0 = all)",
+    )
     ssim_width: int = _setting(
         128, "--ssim-width", "filters", "global pass: thumbnail width for SSIM, px"
     )
@@ -154,6 +162,8 @@ class FrameFilterConfig:
                 raise bad(name, "must be in 0..64 bits")
         if not -1 <= self.dup_ssim <= 1:
             raise bad("dup_ssim", "must be in [-1, 1]")
+        if self.dup_neighbours < 0:
+            raise bad("dup_neighbours", "must be >= 0 (0 = compare with every candidate)")
         if self.ssim_width < 16:
             raise bad("ssim_width", "must be >= 16 px")
         if self.analysis_width < 32:

@@ -1,14 +1,16 @@
 """The global pass over the kept frames of all videos: near-duplicate removal and clusters.
 
-Candidates are pairs within a pHash Hamming threshold (all pairs, computed in row chunks so
-memory stays bounded); a pair is a duplicate only when SSIM on the small thumbnails confirms
-it, because pHash alone merges frames that merely share a layout.
+Candidates are kept frames within a pHash Hamming threshold; a pair is a duplicate only when
+SSIM on the small thumbnails confirms it, because pHash alone merges frames that merely share a
+layout. A frame is compared with at most a bounded number of its candidates, the most alike
+first, so that the pass stays linear on a still camera (docs/frames.md, "Near-duplicates").
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from .. import imagehash
@@ -38,9 +40,12 @@ class DuplicateDecision:
     ssim_of: dict[int, float]  # dropped item -> its SSIM with that kept item
 
 
-# Kept neighbours are compared in rounds of this many, closest in pHash first; the first round
-# with a confirmed duplicate ends the search (see remove_near_duplicates).
+# Kept neighbours are compared in rounds of this many, most alike first; the first round with a
+# confirmed duplicate ends the search (see remove_near_duplicates).
 _ROUND = 8
+
+#: side of the block means that rank a frame's kept neighbours (``appearance``)
+_LOOK_BLOCKS = (16, 12)
 
 
 def _ssim_or_below(a: analysis.SsimStats, b: analysis.SsimStats, min_ssim: float) -> float | None:
@@ -51,6 +56,17 @@ def _ssim_or_below(a: analysis.SsimStats, b: analysis.SsimStats, min_ssim: float
     return analysis.ssim_of(a, b)
 
 
+def appearance(thumbs: list[np.ndarray]) -> np.ndarray:
+    """(N, 192) float32 block means of the SSIM thumbnails: what ranks the kept neighbours a
+    frame is compared with. pHash only gates the candidates: on a still camera dozens of frames
+    share one hash, and the one that repeats this frame is the one that looks most like it."""
+    if not thumbs:
+        return np.zeros((0, _LOOK_BLOCKS[0] * _LOOK_BLOCKS[1]), np.float32)
+    return np.stack(
+        [cv2.resize(t, _LOOK_BLOCKS, interpolation=cv2.INTER_AREA).reshape(-1) for t in thumbs]
+    ).astype(np.float32)
+
+
 def remove_near_duplicates(
     hashes: np.ndarray,
     sharpness: np.ndarray,
@@ -58,20 +74,24 @@ def remove_near_duplicates(
     *,
     max_hamming: int,
     min_ssim: float,
+    neighbours: int = 0,
     known_ssim: dict[tuple[int, int], float | None] | None = None,
 ) -> DuplicateDecision:
-    """Keep a set in which no two items are duplicates (pHash close AND SSIM confirmed).
+    """Keep a set in which no item duplicates one of its compared kept neighbours (pHash close
+    AND SSIM confirmed).
 
     Greedy in order of decreasing sharpness (ties: the earlier item), so the sharpest frame of
     every duplicate set survives; items are given in (video, frame) order, which makes the
     result deterministic.
 
-    An item is dropped as soon as one kept neighbour confirms it, which is what decides the
-    kept set; kept neighbours are tried closest in pHash first (ties: the earlier item), in
-    rounds of ``_ROUND``, and the item is recorded against the most similar neighbour of the
-    first round that confirms it. On a static camera nearly every frame is a candidate of
-    every kept frame, and this turns the pass from one SSIM per (item, kept neighbour) into
-    about one round per dropped item. Each thumbnail's SSIM statistics are computed once.
+    An item's candidates are the kept items within ``max_hamming`` bits of pHash, visited most
+    alike first (squared difference of :func:`appearance`, then pHash distance, then input
+    order), in rounds of ``_ROUND``; the item is dropped against the most similar neighbour of
+    the first round that confirms one. ``neighbours`` bounds how many candidates are compared
+    (0: all of them, which makes the kept set free of any confirmed pair but costs one
+    comparison per pair of kept frames: quadratic on a still camera, where every kept frame is
+    a candidate of every other). docs/frames.md ("Near-duplicates") says what the bound
+    changes. Each thumbnail's SSIM statistics are computed once.
 
     ``known_ssim`` maps ``(i, j)``, ``i < j``, to an SSIM already computed, or None for "below
     ``min_ssim``" (a video's own pass stored them in its part); every value computed here is
@@ -79,6 +99,7 @@ def remove_near_duplicates(
     """
     n = len(hashes)
     h = np.ascontiguousarray(hashes, dtype=np.uint64)
+    look = appearance(thumbs)
     order = sorted(range(n), key=lambda k: (-float(sharpness[k]), k))
     keep = np.zeros(n, dtype=bool)
     kept: list[int] = []
@@ -98,8 +119,13 @@ def remove_near_duplicates(
             ks = np.asarray(kept)
             dist = imagehash.hamming_matrix(h[i : i + 1], h[ks])[0].astype(np.int64)
             close = np.flatnonzero(dist <= max_hamming)
-            # closest first, then input order: a stable, deterministic visiting order
-            close = close[np.lexsort((ks[close], dist[close]))]
+            if len(close):
+                diff = look[ks[close]] - look[i]
+                alike = np.einsum("ij,ij->i", diff, diff)
+                # most alike first, then pHash, then input order: deterministic
+                close = close[np.lexsort((ks[close], dist[close], alike))]
+                if neighbours:
+                    close = close[:neighbours]
             for start in range(0, len(close), _ROUND):
                 for j in ks[close[start : start + _ROUND]].tolist():
                     key = (i, j) if i < j else (j, i)

@@ -508,6 +508,7 @@ def _global_pass(
         thumbs,
         max_hamming=config.dup_hamming,
         min_ssim=config.dup_ssim,
+        neighbours=config.dup_neighbours,
         known_ssim=known_ssim,
     )
     kept_idx = np.flatnonzero(decision.keep)

@@ -437,6 +437,7 @@ def _own_pass(
         thumbs,
         max_hamming=config.dup_hamming,
         min_ssim=config.dup_ssim,
+        neighbours=config.dup_neighbours,
         known_ssim=known,
     ).keep
 
