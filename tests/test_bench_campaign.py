@@ -41,7 +41,8 @@ def test_a_row_is_trained_under_the_budget_and_scored_with_its_curve(campaign):
     rec = json.loads(res.record.read_text())
     t = rec["training"]
     assert t["campaign"] == dataclasses.asdict(TINY)
-    assert "0.08 min wall-clock per model on 1 CPU thread" in t["budget"]
+    assert "0.08 min wall-clock of training per model on 1 CPU thread" in t["budget"]
+    assert "validation not counted" in t["budget"] and t["val_s"] is not None
     assert t["stop_reason"] in ("budget", "completed") and t["epochs_planned"] >= 1
     assert t["calibration"]["s_per_step"] > 0
     # the learning curve is scored on the campaign's validation scenes, never the test split
@@ -81,7 +82,7 @@ def test_three_seeds_feed_table_ii_and_only_the_first_is_a_board_row(campaign):
     assert row["records"][1] == "seeds/edge-yolo-baseline-n-seed1.json"
     assert table["intervals"]["configs"]["baseline"]["n_seeds"] == 3
     md = (board / "ablation.md").read_text()
-    assert "0.08 min wall-clock per model" in md and "| baseline |" in md
+    assert "0.08 min wall-clock of training per model" in md and "| baseline |" in md
 
 
 def test_a_rerun_reuses_and_a_new_budget_retrains(campaign):

@@ -361,3 +361,31 @@ def test_multi_tensor_optimiser_and_ema_are_bit_identical_to_per_tensor(optimize
     assert not torch.equal(
         fast.state_dict()["b0.conv.weight"], ema_fast.ema.state_dict()["b0.conv.weight"]
     )
+
+
+def test_a_budget_that_leaves_validation_out_buys_the_same_training(toy, tmp_path, monkeypatch):
+    """budget_counts_val=False (the campaign): each validation takes 1.5 s, yet the run trains
+    for its whole budget; the session lasts budget + validation time, and says how long
+    validation took."""
+    import importlib
+    import time as _time
+
+    train_mod = importlib.import_module("labglass_is.models.train")
+    real = train_mod.validate
+
+    def slow_validate(*a, **kw):
+        _time.sleep(1.5)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(train_mod, "validate", slow_validate)
+    data = make_toy_dataset(tmp_path / "toy8", n_images=8, size=(64, 64), seed=2)
+    budget_s = 6.0
+    cfg = _tiny_cfg(data, tmp_path / "v", epochs=1000, max_minutes=budget_s / 60, max_det=5)
+    run = train(replace(cfg, val=str(data), images=str(data.parent), budget_counts_val=False))
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["stop_reason"] == "budget" and summary["budget_counts_val"] is False
+    assert summary["val_s"] >= 1.5 * summary["epochs_completed"]
+    training_s = summary["session_s"] - summary["val_s"]
+    # all of the budget went to training (less one step and the saves), none to validation
+    assert budget_s * 0.8 <= training_s <= budget_s * 1.05, summary
+    assert summary["session_s"] > budget_s + 1.5, summary

@@ -12,7 +12,8 @@ How each trainer meets a wall-clock budget without a truncated schedule:
   measures seconds per step, the epochs that fit the budget are set from it (so the linear
   learning-rate schedule runs to its end), and the budget is also a hard cap (``max_minutes``);
   the campaign's validation split (the last ``val_scenes`` training scenes, never the test
-  split) gives its learning curve;
+  split) gives its learning curve every ``VAL_EVERY`` epochs, outside the budget
+  (``budget_counts_val=False``: the other trainers validate nothing);
 * Ultralytics (YOLO11n-seg, YOLOv8n-seg, and FastSAM's class-agnostic training): its own
   ``time`` argument, which re-plans the epochs after the first one;
 * MMDetection and torchvision: iteration-based loops with the budget as a cap on the wall clock
@@ -45,6 +46,8 @@ TRAINED_FILE = "trained.json"
 SEEDS_DIR = "seeds"
 #: steps timed to set the edge model's epochs (after two steps of warm-up)
 CALIBRATION_STEPS = 12
+#: epochs between points of the edge model's learning curve (and the last epoch)
+VAL_EVERY = 2
 
 
 @dataclass(frozen=True)
@@ -61,8 +64,8 @@ class CampaignBudget:
 
     def line(self) -> str:
         return (
-            f"track {self.track}, {self.minutes:g} min wall-clock per model on {self.threads} "
-            f"CPU thread(s), imgsz {self.imgsz}, batch {self.batch}, seed {self.seed}, from "
+            f"track {self.track}, {self.minutes:g} min wall-clock of training per model on "
+            f"{self.threads} CPU thread(s) (learning-curve validation not counted), imgsz {self.imgsz}, batch {self.batch}, seed {self.seed}, from "
             "random initialisation; last checkpoint"
         )
 
@@ -235,10 +238,18 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         raise LabglassError("the calibration run made too few steps to time", path=run)
     s_per_step = (stamps[-1] - stamps[1]) / (len(stamps) - 2)
     steps_per_epoch = max(1, -(-data.n_train // b.batch))
-    # 10 % of the wall clock is left for validation, checkpoints and the epoch ends
-    epochs = max(1, int(0.9 * b.minutes * 60 / (s_per_step * steps_per_epoch)))
+    # validation is left out of the budget (below); 5 % is left for checkpoints and epoch ends
+    epochs = max(1, int(0.95 * b.minutes * 60 / (s_per_step * steps_per_epoch)))
     cfg = TrainConfig(
-        **base, epochs=epochs, val=str(data.val), out=str(run / "train"), max_minutes=b.minutes
+        **base,
+        epochs=epochs,
+        val=str(data.val),
+        out=str(run / "train"),
+        max_minutes=b.minutes,
+        # the learning curve is measured on the side: the other trainers validate nothing, and
+        # scoring ~8,000 detections an epoch took a third of the wall clock when it counted
+        budget_counts_val=False,
+        val_every=VAL_EVERY,
     )
     out = Path(train(cfg))
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
@@ -249,6 +260,7 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         "epochs_planned": epochs,
         "epochs_completed": summary.get("epochs_completed"),
         "elapsed_s": summary.get("elapsed_s"),
+        "val_s": summary.get("val_s"),
         "calibration": {"s_per_step": round(s_per_step, 4), "steps_per_epoch": steps_per_epoch},
         "steps": _steps_done(out / "results.csv"),
         "curve": read_curve(out / "results.csv"),

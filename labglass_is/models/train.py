@@ -81,6 +81,9 @@ class TrainConfig:
     out: str | None = None  # run directory; default runs/train/<model>-<size>[-k]
     resume: str | None = None
     max_minutes: float | None = None
+    # False: validation (the learning curve) does not count against max_minutes; the deadline
+    # moves by each validation's time, so a budget buys the same training whatever it costs
+    budget_counts_val: bool = True
     max_steps: int | None = None  # stop after this many optimiser steps in this session
     device: str = "cpu"
     workers: int = 0
@@ -460,7 +463,9 @@ def _train(
     session_steps = 0
     last_saved = ckpt is not None  # the resumed state is on disk already
 
-    clock = _BudgetClock(per_rank, len(val_ds.images) if val_ds is not None else 0)
+    n_val_budget = len(val_ds.images) if val_ds is not None and cfg.budget_counts_val else 0
+    clock = _BudgetClock(per_rank, n_val_budget)
+    val_total_s = 0.0
 
     def budget_spent() -> bool:
         # At least one step per session, so a tiny budget still leaves a usable checkpoint.
@@ -574,7 +579,11 @@ def _train(
                     max_det=cfg.max_det,
                     device=str(device),
                 )
-                clock.validated(time.monotonic() - t_val)
+                dt_val = time.monotonic() - t_val
+                val_total_s += dt_val
+                clock.validated(dt_val)
+                if deadline is not None and not cfg.budget_counts_val:
+                    deadline += dt_val
                 fitness = val_fitness(headline)
                 row.update(headline.to_dict(), fitness=fitness)
             # Without a validation set "best" is the lowest training loss among saved epochs.
@@ -626,6 +635,8 @@ def _train(
                 "elapsed_s": round(elapsed_before + time.monotonic() - t_start, 2),
                 "session_s": round(time.monotonic() - t_start, 2),
                 "budget_s": None if cfg.max_minutes is None else cfg.max_minutes * 60,
+                "budget_counts_val": cfg.budget_counts_val,
+                "val_s": round(val_total_s, 2),
                 "threads": torch.get_num_threads(),
                 "best": str(run_dir / "best.pt"),
                 "last": str(run_dir / "last.pt"),
