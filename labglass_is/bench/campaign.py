@@ -65,8 +65,9 @@ class CampaignBudget:
     def line(self) -> str:
         return (
             f"track {self.track}, {self.minutes:g} min wall-clock of training per model on "
-            f"{self.threads} CPU thread(s) (learning-curve validation not counted), imgsz {self.imgsz}, batch {self.batch}, seed {self.seed}, from "
-            "random initialisation; last checkpoint"
+            f"{self.threads} CPU thread(s) (learning-curve validation not counted), "
+            f"imgsz {self.imgsz}, batch {self.batch}, seed {self.seed}, from random "
+            "initialisation; last checkpoint"
         )
 
 
