@@ -47,7 +47,7 @@ SEEDS_DIR = "seeds"
 #: steps timed to set the edge model's epochs (after two steps of warm-up)
 CALIBRATION_STEPS = 12
 #: epochs between points of the edge model's learning curve (and the last epoch)
-VAL_EVERY = 2
+VAL_EVERY = 3
 
 
 @dataclass(frozen=True)

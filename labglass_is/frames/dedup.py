@@ -8,7 +8,7 @@ first, so that the pass stays linear on a still camera (docs/frames.md, "Near-du
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -67,6 +67,23 @@ def appearance(thumbs: list[np.ndarray]) -> np.ndarray:
     ).astype(np.float32)
 
 
+@dataclass
+class DedupCache:
+    """What the comparisons of an item need, kept between passes over a growing list of items:
+    a video's own pass runs again each time its held frames overflow, over every candidate so
+    far. Only kept items' SSIM statistics stay (about 0.5 MB each); a dropped item's go."""
+
+    stats: dict[int, analysis.SsimStats] = field(default_factory=dict)
+    looks: np.ndarray = field(
+        default_factory=lambda: np.zeros((0, _LOOK_BLOCKS[0] * _LOOK_BLOCKS[1]), np.float32)
+    )
+
+    def appearance(self, thumbs: list[np.ndarray]) -> np.ndarray:
+        if len(self.looks) < len(thumbs):
+            self.looks = np.concatenate([self.looks, appearance(thumbs[len(self.looks) :])])
+        return self.looks[: len(thumbs)]
+
+
 def remove_near_duplicates(
     hashes: np.ndarray,
     sharpness: np.ndarray,
@@ -76,6 +93,7 @@ def remove_near_duplicates(
     min_ssim: float,
     neighbours: int = 0,
     known_ssim: dict[tuple[int, int], float | None] | None = None,
+    cache: DedupCache | None = None,
 ) -> DuplicateDecision:
     """Keep a set in which no item duplicates one of its compared kept neighbours (pHash close
     AND SSIM confirmed).
@@ -95,17 +113,19 @@ def remove_near_duplicates(
 
     ``known_ssim`` maps ``(i, j)``, ``i < j``, to an SSIM already computed, or None for "below
     ``min_ssim``" (a video's own pass stored them in its part); every value computed here is
-    added to it, so the caller can store them in turn.
+    added to it, so the caller can store them in turn. ``cache`` carries thumbnail statistics
+    from one pass to the next over the same items (more appended).
     """
     n = len(hashes)
     h = np.ascontiguousarray(hashes, dtype=np.uint64)
-    look = appearance(thumbs)
+    cache = DedupCache() if cache is None else cache
+    look = cache.appearance(thumbs)
     order = sorted(range(n), key=lambda k: (-float(sharpness[k]), k))
     keep = np.zeros(n, dtype=bool)
     kept: list[int] = []
     duplicate_of: dict[int, int] = {}
     ssim_of: dict[int, float] = {}
-    stats: dict[int, analysis.SsimStats] = {}
+    stats = cache.stats
     known = {} if known_ssim is None else known_ssim
 
     def stat(k: int) -> analysis.SsimStats:

@@ -24,6 +24,7 @@ from .. import imagehash
 from ..atomic import write_bytes
 from . import analysis
 from .config import FrameFilterConfig
+from .dedup import DedupCache, remove_near_duplicates
 
 
 def open_capture(path: Path) -> cv2.VideoCapture:
@@ -291,6 +292,7 @@ def _decode_and_filter(
     held: deque[tuple[int, str, np.ndarray]] = deque()  # (candidate position, name, frame)
     held_bytes = 0
     known: dict[tuple[int, int], float | None] = {}  # this video's SSIMs, computed once
+    cache = DedupCache()  # and its thumbnails' statistics, from one pass to the next
 
     def drop(reason: str) -> None:
         drops[reason] += 1
@@ -392,7 +394,7 @@ def _decode_and_filter(
         thumbs.append(thumb)
         if held_bytes > hold_bytes:
             held_bytes = _release_held(
-                held, candidates, thumbs, images_dir, config, known, hold_bytes
+                held, candidates, thumbs, images_dir, config, known, cache, hold_bytes
             )
         since_kept.clear()
         last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
@@ -417,7 +419,7 @@ def _decode_and_filter(
     if report.message and report.status == "ok":
         report.status = "truncated"
     thumb_arr = np.stack(thumbs) if thumbs else np.zeros((0, 1, config.ssim_width), np.uint8)
-    pairs = _write_held(held, candidates, list(thumb_arr), images_dir, config, known)
+    pairs = _write_held(held, candidates, thumbs, images_dir, config, known, cache)
     report.seconds = round(time.perf_counter() - t0, 4)
     return VideoResult(report, candidates, thumb_arr, pairs)
 
@@ -427,10 +429,9 @@ def _own_pass(
     thumbs: list[np.ndarray],
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
+    cache: DedupCache,
 ) -> np.ndarray:
     """Keep flags of the near-duplicate pass over this video's candidates so far."""
-    from .dedup import remove_near_duplicates
-
     return remove_near_duplicates(
         np.array([c.hash for c in candidates], dtype=np.uint64),
         np.array([c.sharpness for c in candidates], dtype=np.float64),
@@ -439,6 +440,7 @@ def _own_pass(
         min_ssim=config.dup_ssim,
         neighbours=config.dup_neighbours,
         known_ssim=known,
+        cache=cache,
     ).keep
 
 
@@ -449,12 +451,13 @@ def _release_held(
     images_dir: Path,
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
+    cache: DedupCache,
     hold_bytes: int,
 ) -> int:
     """Over the memory budget: forget the held frames the pass over the candidates so far
     drops (should a later, sharper frame change that, the driver decodes them again), then
     write the oldest until the rest fits. Returns the bytes still held."""
-    keep = _own_pass(candidates, thumbs, config, known)
+    keep = _own_pass(candidates, thumbs, config, known, cache)
     kept = [h for h in held if keep[h[0]]]
     held.clear()
     held.extend(kept)
@@ -473,13 +476,14 @@ def _write_held(
     images_dir: Path,
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
+    cache: DedupCache,
 ) -> list[tuple[int, int, float | None]]:
     """Run the near-duplicate pass over this video's candidates and write the held frames it
     keeps (temp file + rename, no fsync per frame: it cost as much as the filters together;
     the driver flushes once before it records the video as finished). Returns the SSIMs
     computed for this video, for the global pass to reuse."""
     if held:
-        keep = _own_pass(candidates, thumbs, config, known)
+        keep = _own_pass(candidates, thumbs, config, known, cache)
         for pos, name, frame in held:
             if keep[pos]:
                 write_bytes(images_dir / name, _encode(frame, config))
