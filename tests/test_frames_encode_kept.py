@@ -8,6 +8,7 @@ import hashlib
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from labglass_is.frames import FrameFilterConfig, extract_frames, read_manifest
@@ -81,3 +82,49 @@ def test_a_lost_frame_of_a_vanished_video_is_a_one_line_error(tmp_path: Path) ->
     video.unlink()
     with pytest.raises(LabglassError, match="cannot be decoded again"):
         extract_frames([other], out, FrameFilterConfig(), progress=False)
+
+
+@pytest.mark.parametrize("which", ["late", "several"])
+def test_far_frames_are_decoded_again_by_seeking_to_the_same_bytes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, which: str
+) -> None:
+    """Frames far into the real H.264 fixture are found by seeking (checked against the pHash
+    and sharpness the first pass measured), and written byte for byte as the first pass did."""
+    video = fixture_path("lab_video", "graduated_cylinder_848x464.mp4")
+    out = tmp_path / "out"
+    extract_frames([video], out, FrameFilterConfig(), progress=False)
+    before = _images(out)
+    entries = read_manifest(out)
+    lost = [entries[-1]] if which == "late" else [entries[5], entries[-8], entries[-1]]
+    assert lost[-1].frame_index > video_mod._SEEK_GAP  # a seek, not grabs from the start
+    for e in lost:
+        (out / e.file).unlink()
+    seeks: list[set[int] | None] = []
+    real = video_mod._write_by_seeking
+
+    def spy(*a, **kw):
+        seeks.append(real(*a, **kw))
+        return seeks[-1]
+
+    monkeypatch.setattr(video_mod, "_write_by_seeking", spy)
+    extract_frames([video], out, FrameFilterConfig(), progress=False)
+    assert seeks and seeks[0] == {e.frame_index for e in lost}  # the seek path wrote them all
+    assert _images(out) == before
+
+
+def test_a_seek_that_lands_elsewhere_falls_back_to_grabbing(tmp_path: Path) -> None:
+    """A frame that does not match what the first pass measured is not trusted: every frame is
+    then grabbed from the start, and the bytes are still right."""
+    video = fixture_path("lab_video", "graduated_cylinder_848x464.mp4")
+    out = tmp_path / "out"
+    extract_frames([video], out, FrameFilterConfig(), progress=False)
+    e = read_manifest(out)[-1]
+    want = (out / e.file).read_bytes()
+    target = tmp_path / "again.jpg"
+    cfg = FrameFilterConfig()
+    # what the first pass measured, but for a pHash bit: no frame near the seek matches it
+    thumb = np.zeros((1, 1), np.uint8)
+    wrong = {e.frame_index: video_mod.Measured(int(e.hash, 16) ^ 1, e.sharpness, thumb)}
+    assert video_mod._write_by_seeking(video, {e.frame_index: target}, cfg, wrong) is None
+    assert video_mod.write_frames_again(video, {e.frame_index: target}, cfg, wrong) == []
+    assert target.read_bytes() == want

@@ -49,6 +49,7 @@ from .manifest import MANIFEST_NAME, ManifestEntry, write_manifest
 from .video import (
     DROP_REASONS,
     Candidate,
+    Measured,
     VideoReport,
     VideoResult,
     open_capture,
@@ -519,7 +520,7 @@ def _global_pass(
         for i, j in sorted(decision.duplicate_of.items())
     ]
     _park_and_restore(out_dir, state, items, decision.keep)
-    _write_missing(out_dir, state, items, decision.keep, config)
+    _write_missing(out_dir, state, items, thumbs, decision.keep, config)
 
     by_video: dict[str, VideoReport] = {r.video_id: r for r in reports}
     entries: list[ManifestEntry] = []
@@ -593,19 +594,23 @@ def _write_missing(
     out_dir: Path,
     state: _State,
     items: list[tuple[str, str, Candidate]],
+    thumbs: list[np.ndarray],
     keep: np.ndarray,
     config: FrameFilterConfig,
 ) -> None:
     """Write the kept frames that were never written: a video's own duplicate pass dropped
-    them, the global pass (over more videos) keeps them. They are decoded again."""
+    them, the global pass (over more videos) keeps them. They are decoded again, each checked
+    against what the first pass measured of it."""
     wanted: dict[str, dict[int, Path]] = {}
+    expected: dict[str, dict[int, Measured]] = {}
     for k, (_, vpath, c) in enumerate(items):
         live = out_dir / c.file
         if keep[k] and not live.exists() and not (state.parked / c.file).exists():
             live.parent.mkdir(parents=True, exist_ok=True)
             wanted.setdefault(vpath, {})[c.frame_index] = live
+            expected.setdefault(vpath, {})[c.frame_index] = Measured(c.hash, c.sharpness, thumbs[k])
     for vpath, frames in wanted.items():
-        lost = write_frames_again(Path(vpath), frames, config)
+        lost = write_frames_again(Path(vpath), frames, config, expected[vpath])
         if lost:
             raise LabglassError(
                 f"{len(lost)} kept frame(s) of this video were not stored and it cannot be "

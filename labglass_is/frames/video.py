@@ -490,20 +490,59 @@ def _write_held(
     return [(a, b, v) for (a, b), v in sorted(known.items())]
 
 
+# Past this many frames to the next wanted one, decoding again seeks rather than grabs on; a
+# seek goes this many frames short and searches forward, because a stream whose timestamps do
+# not count frames exactly (the fixture's 29.896 fps) lands a frame or two off.
+_SEEK_GAP = 64
+_SEEK_BACK = 16
+
+
+@dataclass(frozen=True)
+class Measured:
+    """What the first pass measured of a candidate: a frame decoded again must match it."""
+
+    hash: int
+    sharpness: float  # rounded as the manifest stores it
+    thumbnail: np.ndarray
+
+    def matches(self, frame: np.ndarray, config: FrameFilterConfig) -> bool:
+        gray = analysis.grey_analysis_image(frame, config.analysis_width)
+        if imagehash.phash(gray) != self.hash or round(analysis.sharpness(gray), 4) != (
+            self.sharpness
+        ):
+            return False
+        thumb = analysis.thumbnail(gray, config.ssim_width)
+        if thumb.shape != self.thumbnail.shape:
+            thumb = cv2.resize(thumb, self.thumbnail.shape[::-1], interpolation=cv2.INTER_AREA)
+        return bool(np.array_equal(thumb, self.thumbnail))
+
+
 def write_frames_again(
-    video_path: Path, wanted: dict[int, Path], config: FrameFilterConfig
+    video_path: Path,
+    wanted: dict[int, Path],
+    config: FrameFilterConfig,
+    expected: dict[int, Measured] | None = None,
 ) -> list[int]:
     """Decode ``video_path`` again and write the frames ``wanted`` (grab index -> file), the
-    same bytes the first pass would have written; returns the indices it could not produce."""
+    same bytes the first pass would have written; returns the indices it could not produce.
+
+    With ``expected`` (index -> what the first pass measured) it seeks across long gaps: to a
+    little before the frame, then forward to the one frame that matches the measurements
+    (pHash, sharpness and the SSIM thumbnail, pixel for pixel). Where none matches, it grabs
+    every frame from the start, which is always right. Without ``expected``, it only grabs."""
     if not wanted:
         return []
+    if expected:
+        done = _write_by_seeking(video_path, wanted, config, expected)
+        if done is not None:
+            return sorted(set(wanted) - done)
     cap = open_capture(video_path) if video_path.is_file() else None
     try:
         if cap is None or not cap.isOpened():
             return sorted(wanted)
         index = -1
         last = max(wanted)
-        done: set[int] = set()
+        done = set()
         while index < last and cap.grab():
             index += 1
             if index in wanted:
@@ -515,3 +554,50 @@ def write_frames_again(
     finally:
         if cap is not None:
             cap.release()
+
+
+def _write_by_seeking(
+    video_path: Path,
+    wanted: dict[int, Path],
+    config: FrameFilterConfig,
+    expected: dict[int, Measured],
+) -> set[int] | None:
+    """The wanted frames, seeking across long gaps; None (nothing more trusted) where a wanted
+    frame is not found where it should be."""
+    if not video_path.is_file() or not set(wanted) <= set(expected):
+        return None
+    cap = open_capture(video_path)
+    try:
+        if not cap.isOpened():
+            return None
+        position = 0  # index of the frame the next grab returns
+        done: set[int] = set()
+        for idx in sorted(wanted):
+            want = expected[idx]
+            if idx - position > _SEEK_GAP:
+                if not cap.set(cv2.CAP_PROP_POS_FRAMES, idx - _SEEK_BACK):
+                    return None
+                frame = None
+                for _ in range(3 * _SEEK_BACK):
+                    ok, cand = cap.read()
+                    if not ok or cand is None:
+                        return None
+                    if want.matches(cand, config):
+                        frame = cand
+                        break
+                if frame is None:
+                    return None
+            else:
+                while position < idx:
+                    if not cap.grab():
+                        return None
+                    position += 1
+                ok, frame = cap.read()
+                if not ok or frame is None or not want.matches(frame, config):
+                    return None
+            position = idx + 1
+            write_bytes(wanted[idx], _encode(frame, config))
+            done.add(idx)
+        return done
+    finally:
+        cap.release()
