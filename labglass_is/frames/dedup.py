@@ -8,6 +8,7 @@ first, so that the pass stays linear on a still camera (docs/frames.md, "Near-du
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -48,14 +49,6 @@ _ROUND = 8
 _LOOK_BLOCKS = (16, 12)
 
 
-def _ssim_or_below(a: analysis.SsimStats, b: analysis.SsimStats, min_ssim: float) -> float | None:
-    """The exact SSIM, or None where a float32 estimate puts the pair clearly below the
-    threshold (most comparisons between kept frames of a still camera)."""
-    if analysis.ssim_estimate(a, b) < min_ssim - analysis.SCREEN_MARGIN:
-        return None
-    return analysis.ssim_of(a, b)
-
-
 def appearance(thumbs: list[np.ndarray]) -> np.ndarray:
     """(N, 192) float32 block means of the SSIM thumbnails: what ranks the kept neighbours a
     frame is compared with. pHash only gates the candidates: on a still camera dozens of frames
@@ -74,6 +67,8 @@ class DedupCache:
     far. Only kept items' SSIM statistics stay (about 0.5 MB each); a dropped item's go."""
 
     stats: dict[int, analysis.SsimStats] = field(default_factory=dict)
+    # pairs the screen confirmed without an exact value (it was not needed): (i, j) -> estimate
+    screened: dict[tuple[int, int], float] = field(default_factory=dict)
     looks: np.ndarray = field(
         default_factory=lambda: np.zeros((0, _LOOK_BLOCKS[0] * _LOOK_BLOCKS[1]), np.float32)
     )
@@ -82,6 +77,61 @@ class DedupCache:
         if len(self.looks) < len(thumbs):
             self.looks = np.concatenate([self.looks, appearance(thumbs[len(self.looks) :])])
         return self.looks[: len(thumbs)]
+
+
+def _best_of_round(
+    i: int,
+    round_: list[int],
+    stat: Callable[[int], analysis.SsimStats],
+    known: dict[tuple[int, int], float | None],
+    cache: DedupCache,
+    min_ssim: float,
+) -> tuple[float, int] | None:
+    """The most similar confirmed duplicate of ``i`` among ``round_`` (ties: the first), by
+    exact SSIM, or None.
+
+    The float32 screen decides every pair it puts more than ``SCREEN_MARGIN`` from the
+    threshold: below, the pair is no duplicate (``known`` stores None); above, it is one,
+    which is what decides the kept set. The exact value is computed where the screen cannot
+    decide, and for the confirmed pairs whose estimate is within two margins of the round's
+    best estimate, which holds the exact maximum: the recorded SSIM and the neighbour chosen
+    are the exact ones, at one or two exact values per dropped frame instead of one per
+    confirmed pair.
+    """
+    margin = analysis.SCREEN_MARGIN
+    exact: dict[int, float] = {}
+    screened: dict[int, float] = {}
+    for j in round_:
+        key = (i, j) if i < j else (j, i)
+        if key in known:
+            v = known[key]
+            if v is not None and v >= min_ssim:
+                exact[j] = v
+            continue
+        if key in cache.screened:
+            screened[j] = cache.screened[key]
+            continue
+        est = analysis.ssim_estimate(stat(i), stat(j))
+        if est < min_ssim - margin:
+            known[key] = None
+        elif est >= min_ssim + margin:
+            screened[j] = cache.screened[key] = est
+        else:
+            v = known[key] = analysis.ssim_of(stat(i), stat(j))
+            if v >= min_ssim:
+                exact[j] = v
+    if screened:
+        top = max(max(screened.values()), max(exact.values(), default=-2.0) - margin)
+        for j, est in screened.items():
+            if est >= top - 2 * margin:
+                key = (i, j) if i < j else (j, i)
+                exact[j] = known[key] = analysis.ssim_of(stat(i), stat(j))
+                del cache.screened[key]
+    best: tuple[float, int] | None = None
+    for j in round_:  # visiting order, so that ties keep the first as before
+        if j in exact and (best is None or exact[j] > best[0]):
+            best = (exact[j], j)
+    return best
 
 
 def remove_near_duplicates(
@@ -147,14 +197,9 @@ def remove_near_duplicates(
                 if neighbours:
                     close = close[:neighbours]
             for start in range(0, len(close), _ROUND):
-                for j in ks[close[start : start + _ROUND]].tolist():
-                    key = (i, j) if i < j else (j, i)
-                    if key in known:
-                        s = known[key]
-                    else:
-                        s = known[key] = _ssim_or_below(stat(i), stat(j), min_ssim)
-                    if s is not None and s >= min_ssim and (best is None or s > best[0]):
-                        best = (s, j)
+                best = _best_of_round(
+                    i, ks[close[start : start + _ROUND]].tolist(), stat, known, cache, min_ssim
+                )
                 if best is not None:
                     break
         if best is None:
