@@ -12,7 +12,8 @@ rods, flasks) and a perturbed copy (shift, dilate or erode). Variants, interleav
 * boundary_f_score: the simple entry point, which scans both masks for their box;
 * whole image, cv2.dilate: the peer, seg2bmap on the whole image and both boundaries dilated;
 * from RLEs: what ``match_regions`` does per image (one toBbox, window-only decoding) against
-  pycocotools ``decode`` of both masks followed by the peer.
+  pycocotools ``decode`` of both masks followed by the peer, and against the peer alone (its
+  masks decoded for free: the strictest comparison, as evaluation starts from RLEs).
 
 Values must be identical (exact floats) to the peer's; the script exits non-zero otherwise.
 """
@@ -118,7 +119,9 @@ def main() -> int:
     print(
         f"\nfast (masks + boxes) vs whole-image cv2.dilate: "
         f"{peer / med['masks + boxes (boundary_f_scores_boxed)']:.1f}x; "
-        f"from RLEs vs decode + peer: {peer_rle / med['from RLEs (pairs_boundary_scores)']:.1f}x"
+        f"from RLEs vs decode + peer: {peer_rle / med['from RLEs (pairs_boundary_scores)']:.1f}x; "
+        f"from RLEs vs the peer on masks already decoded: "
+        f"{peer / med['from RLEs (pairs_boundary_scores)']:.1f}x"
     )
     print(f"load average at end: {load()}")
     if not ok:
