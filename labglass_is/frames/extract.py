@@ -229,9 +229,11 @@ def _worker(
         if progress_q is not None:
             progress_q.put((video_id, n))
 
+    # one video per core already: no decode-ahead thread beside each
     result = process_video(
-        path, video_id, out / IMAGES_DIR, cfg, image_prefix=IMAGES_DIR, progress=progress
-    )
+        path, video_id, out / IMAGES_DIR, cfg, image_prefix=IMAGES_DIR, progress=progress,
+        decode_ahead=False,
+    )  # fmt: skip
     _save_part(_State(out), result, _video_signature(path), cfg.fingerprint())
     return result.report.to_dict()
 

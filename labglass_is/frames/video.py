@@ -183,6 +183,7 @@ def process_video(
     progress: ProgressFn | None = None,
     write_images: bool = True,
     hold_bytes: int | None = None,
+    decode_ahead: bool = True,
 ) -> VideoResult:
     """Decode one video, apply stages 1-4 of :class:`FrameFilterConfig`, write kept frames.
 
@@ -194,6 +195,9 @@ def process_video(
     after decoding); should the global pass keep it after all, the driver decodes it again
     (:func:`write_frames_again`). Beyond ``hold_bytes`` (default :data:`HOLD_BYTES`) of held
     pixels, the held frames that pass drops so far are forgotten and the oldest others written.
+
+    ``decode_ahead`` decodes on a second thread while this one filters (:class:`_FrameSource`);
+    a pool that runs one video per core turns it off.
     """
     hold_bytes = HOLD_BYTES if hold_bytes is None else hold_bytes
     t0 = time.perf_counter()
@@ -222,8 +226,9 @@ def process_video(
         return _empty_result(report, 1, config)
     try:
         return _decode_and_filter(
-            cap, report, images_dir, config, image_prefix, progress, write_images, hold_bytes, t0
-        )
+            cap, report, images_dir, config, image_prefix, progress, write_images, hold_bytes, t0,
+            decode_ahead,
+        )  # fmt: skip
     finally:
         cap.release()
 
@@ -259,6 +264,91 @@ def _oversized(path: Path, cap: cv2.VideoCapture | None) -> str | None:
     return None
 
 
+# Frames a decode-ahead thread may hold converted before the filters take them.
+_AHEAD = 8
+
+
+class _FrameSource:
+    """The grabbed frames of a capture as ``(index, t, skip, retrieved, frame)``, in order.
+
+    ``skip`` names the stage that rejects a frame before it is converted (range, stride,
+    minimum interval), as the filters would; otherwise the frame is retrieved. With ``ahead``,
+    grabbing and converting run on a thread of their own, up to ``_AHEAD`` frames ahead of
+    the filters, which take most of the rest of the time (OpenCV releases the GIL in both).
+    The minimum-interval check then reads a ``last_kept_t`` that may lag behind the filters'
+    own; a lagging value is older, so the thread skips no frame the filters would convert (it
+    may convert a few they then skip, which the caller checks again).
+    """
+
+    def __init__(
+        self, cap: cv2.VideoCapture, config: FrameFilterConfig, stamp: _Timestamps, ahead: bool
+    ) -> None:
+        self.cap, self.config, self.stamp = cap, config, stamp
+        self.last_kept_t = -math.inf  # set by the caller when it keeps a frame
+        self._stop = False
+        self._ahead = ahead
+        self._queue: Any = None
+        self._thread: Any = None
+
+    def _frames(self) -> Any:
+        cfg, index = self.config, -1
+        while not self._stop and self.cap.grab():
+            index += 1
+            t = self.stamp(self.cap, index)
+            if t < cfg.start_s:
+                yield index, t, "out_of_range", False, None
+                continue
+            if cfg.end_s is not None and t > cfg.end_s:
+                yield index, t, "out_of_range", False, None
+                return
+            if index % cfg.stride:
+                yield index, t, "stride", False, None
+                continue
+            if t - self.last_kept_t < cfg.min_interval_s - 1e-9:
+                yield index, t, "min_interval", False, None
+                continue
+            ok, frame = self.cap.retrieve()
+            yield index, t, None, bool(ok), frame
+
+    def _run(self) -> None:
+        try:
+            for item in self._frames():
+                self._queue.put(item)
+            self._queue.put(None)
+        except BaseException as exc:  # handed to the consumer, raised there
+            self._queue.put(exc)
+
+    def __iter__(self) -> Any:
+        if not self._ahead:
+            yield from self._frames()
+            return
+        import queue
+        import threading
+
+        self._queue = queue.Queue(maxsize=_AHEAD)
+        self._thread = threading.Thread(target=self._run, name="decode-ahead", daemon=True)
+        self._thread.start()
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+
+    def close(self) -> None:
+        """Stop the thread (the caller may stop early) and wait for it: the capture is
+        released after this."""
+        self._stop = True
+        if self._thread is not None:
+            while self._thread.is_alive():
+                try:
+                    self._queue.get(timeout=0.05)  # unblock a full queue
+                except Exception:
+                    pass
+            self._thread.join()
+
+
 def _decode_and_filter(
     cap: cv2.VideoCapture,
     report: VideoReport,
@@ -269,6 +359,7 @@ def _decode_and_filter(
     write_images: bool,
     hold_bytes: int,
     t0: float,
+    decode_ahead: bool = True,
 ) -> VideoResult:
     fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
     report.fps = fps if math.isfinite(fps) else 0.0
@@ -285,7 +376,6 @@ def _decode_and_filter(
     last_kept_hash = 0
     last_kept_t = -math.inf
     last_sample_t = -math.inf
-    index = -1
     pending = 0
     decode_errors_in_row = 0
     stopped_by_range = False
@@ -298,106 +388,102 @@ def _decode_and_filter(
         drops[reason] += 1
         since_kept[reason] += 1
 
-    while True:
-        if not cap.grab():
-            break
-        index += 1
-        report.frames_read = index + 1
-        pending += 1
-        if progress is not None and pending >= 16:
-            progress(pending)
-            pending = 0
-        t = stamp(cap, index)
-        if t < config.start_s:
-            drop("out_of_range")
-            continue
-        if config.end_s is not None and t > config.end_s:
-            drop("out_of_range")
-            stopped_by_range = True
-            break
-        if index % config.stride:
-            drop("stride")
-            continue
-        if t - last_kept_t < config.min_interval_s - 1e-9:
-            drop("min_interval")
-            continue
-        ok, frame = cap.retrieve()
-        if not ok or frame is None:
-            drop("decode_error")
-            decode_errors_in_row += 1
-            if decode_errors_in_row >= _MAX_CONSECUTIVE_DECODE_ERRORS:
-                report.message = f"gave up after {decode_errors_in_row} undecodable frames"
-                break
-            continue
-        decode_errors_in_row = 0
-        gray = analysis.grey_analysis_image(frame, config.analysis_width)
-        h: int | None = None  # the pHash costs as much as the block gate: only when needed
-        gate_score: float | None = None
-        if last_kept_gray is not None and last_kept_gray.shape != gray.shape:
-            last_kept_gray = None  # the stream changed resolution: nothing to compare with
-        if last_kept_gray is not None and config.gate != "off":
-            if config.gate == "block":
-                diffs = analysis.block_differences(gray, last_kept_gray)
-                gate_score = float(diffs.max()) if diffs.size else 0.0
-                similar = analysis.mpdecimate_similar(
-                    diffs, config.gate_hi, config.gate_lo, config.gate_frac
-                )
-            else:
-                h = imagehash.phash(gray)
-                gate_score = float(imagehash.hamming(h, last_kept_hash))
-                similar = gate_score <= config.gate_hamming
-            if similar:
-                drop("temporal")
-                # Keep the sharpness reference fresh through pauses, at a few samples a second.
-                if t - last_sample_t >= config.sharpness_window_s / 4:
-                    recent_sharpness.append((t, analysis.sharpness(gray)))
-                    last_sample_t = t
+    frames = _FrameSource(cap, config, stamp, ahead=decode_ahead)
+    try:
+        for index, t, skip, retrieved, frame in frames:
+            report.frames_read = index + 1
+            pending += 1
+            if progress is not None and pending >= 16:
+                progress(pending)
+                pending = 0
+            if skip is not None:
+                drop(skip)
+                if skip == "out_of_range" and config.end_s is not None and t > config.end_s:
+                    stopped_by_range = True
                 continue
-        # Sharpness after the gate: frames of a still camera never pay for it. The reference is
-        # the median over the window of frames accepted as sharp (blurred ones would drag it
-        # down); with none in the window the frame is its own reference, so a scene that is
-        # simply less textured is accepted after at most one window.
-        sharp = analysis.sharpness(gray)
-        while recent_sharpness and t - recent_sharpness[0][0] > config.sharpness_window_s:
-            recent_sharpness.popleft()
-        reference = (
-            float(np.median([s for _, s in recent_sharpness])) if recent_sharpness else sharp
-        )
-        if sharp < config.min_sharpness or sharp < config.relative_sharpness * reference:
-            drop("blur")
-            continue
-        recent_sharpness.append((t, sharp))
-        last_sample_t = t
-        if h is None:
-            h = imagehash.phash(gray)
-        name = config.file_name(report.video_id, index)
-        if write_images:
-            held.append((len(candidates), name, frame))
-            held_bytes += frame.nbytes
-        report.height, report.width = frame.shape[:2]
-        candidates.append(
-            Candidate(
-                frame_index=index,
-                timestamp_s=round(t, 6),
-                sharpness=round(sharp, 4),
-                hash=h,
-                file=f"{image_prefix}/{name}" if image_prefix else name,
-                width=report.width,
-                height=report.height,
-                gate_score=None if gate_score is None else round(gate_score, 4),
-                dropped_before={k: v for k, v in since_kept.items() if v},
+            # the source may have converted a frame ahead of the last kept one it had been told of
+            if t - last_kept_t < config.min_interval_s - 1e-9:
+                drop("min_interval")
+                continue
+            if not retrieved or frame is None:
+                drop("decode_error")
+                decode_errors_in_row += 1
+                if decode_errors_in_row >= _MAX_CONSECUTIVE_DECODE_ERRORS:
+                    report.message = f"gave up after {decode_errors_in_row} undecodable frames"
+                    break
+                continue
+            decode_errors_in_row = 0
+            gray = analysis.grey_analysis_image(frame, config.analysis_width)
+            h: int | None = None  # the pHash costs as much as the block gate: only when needed
+            gate_score: float | None = None
+            if last_kept_gray is not None and last_kept_gray.shape != gray.shape:
+                last_kept_gray = None  # the stream changed resolution: nothing to compare with
+            if last_kept_gray is not None and config.gate != "off":
+                if config.gate == "block":
+                    diffs = analysis.block_differences(gray, last_kept_gray)
+                    gate_score = float(diffs.max()) if diffs.size else 0.0
+                    similar = analysis.mpdecimate_similar(
+                        diffs, config.gate_hi, config.gate_lo, config.gate_frac
+                    )
+                else:
+                    h = imagehash.phash(gray)
+                    gate_score = float(imagehash.hamming(h, last_kept_hash))
+                    similar = gate_score <= config.gate_hamming
+                if similar:
+                    drop("temporal")
+                    # Keep the sharpness reference fresh through pauses, at a few samples a second.
+                    if t - last_sample_t >= config.sharpness_window_s / 4:
+                        recent_sharpness.append((t, analysis.sharpness(gray)))
+                        last_sample_t = t
+                    continue
+            # Sharpness after the gate: frames of a still camera never pay for it. The reference is
+            # the median over the window of frames accepted as sharp (blurred ones would drag it
+            # down); with none in the window the frame is its own reference, so a scene that is
+            # simply less textured is accepted after at most one window.
+            sharp = analysis.sharpness(gray)
+            while recent_sharpness and t - recent_sharpness[0][0] > config.sharpness_window_s:
+                recent_sharpness.popleft()
+            reference = (
+                float(np.median([s for _, s in recent_sharpness])) if recent_sharpness else sharp
             )
-        )
-        thumb = analysis.thumbnail(gray, config.ssim_width)
-        if thumbs and thumb.shape != thumbs[0].shape:
-            thumb = cv2.resize(thumb, thumbs[0].shape[::-1], interpolation=cv2.INTER_AREA)
-        thumbs.append(thumb)
-        if held_bytes > hold_bytes:
-            held_bytes = _release_held(
-                held, candidates, thumbs, images_dir, config, known, cache, hold_bytes
+            if sharp < config.min_sharpness or sharp < config.relative_sharpness * reference:
+                drop("blur")
+                continue
+            recent_sharpness.append((t, sharp))
+            last_sample_t = t
+            if h is None:
+                h = imagehash.phash(gray)
+            name = config.file_name(report.video_id, index)
+            if write_images:
+                held.append((len(candidates), name, frame))
+                held_bytes += frame.nbytes
+            report.height, report.width = frame.shape[:2]
+            candidates.append(
+                Candidate(
+                    frame_index=index,
+                    timestamp_s=round(t, 6),
+                    sharpness=round(sharp, 4),
+                    hash=h,
+                    file=f"{image_prefix}/{name}" if image_prefix else name,
+                    width=report.width,
+                    height=report.height,
+                    gate_score=None if gate_score is None else round(gate_score, 4),
+                    dropped_before={k: v for k, v in since_kept.items() if v},
+                )
             )
-        since_kept.clear()
-        last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
+            thumb = analysis.thumbnail(gray, config.ssim_width)
+            if thumbs and thumb.shape != thumbs[0].shape:
+                thumb = cv2.resize(thumb, thumbs[0].shape[::-1], interpolation=cv2.INTER_AREA)
+            thumbs.append(thumb)
+            if held_bytes > hold_bytes:
+                held_bytes = _release_held(
+                    held, candidates, thumbs, images_dir, config, known, cache, hold_bytes
+                )
+            since_kept.clear()
+            last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
+            frames.last_kept_t = t
+    finally:
+        frames.close()
     if progress is not None and pending:
         progress(pending)
 

@@ -1,0 +1,61 @@
+"""Decoding on a second thread changes nothing: the same reports, candidates and SSIMs as
+decoding in line, whatever the range, stride or interval, and no thread outlives a video."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labglass_is.frames import FrameFilterConfig
+from labglass_is.frames import video as video_mod
+from labglass_is.frames.video import process_video
+from tests.conftest import fixture_path
+
+VIDEO = fixture_path("lab_video", "graduated_cylinder_848x464.mp4")
+
+
+def _run(tmp: Path, cfg: FrameFilterConfig, ahead: bool) -> tuple:
+    res = process_video(VIDEO, "v", tmp, cfg, write_images=False, decode_ahead=ahead)
+    rep = asdict(res.report)
+    rep.pop("seconds")
+    return rep, [asdict(c) for c in res.candidates], res.thumbnails, res.ssim_pairs
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        FrameFilterConfig(),
+        FrameFilterConfig(min_interval_s=0),
+        FrameFilterConfig(start_s=2.0, end_s=6.5, stride=3),
+        FrameFilterConfig(gate="phash", min_interval_s=0.5),
+    ],
+    ids=["defaults", "no-interval", "range+stride", "phash"],
+)
+def test_decode_ahead_gives_what_decoding_in_line_gives(tmp_path: Path, cfg) -> None:
+    a = _run(tmp_path / "a", cfg, ahead=True)
+    b = _run(tmp_path / "b", cfg, ahead=False)
+    assert a[0] == b[0] and a[1] == b[1] and a[3] == b[3]
+    assert np.array_equal(a[2], b[2])
+    assert a[0]["kept"] > 0
+
+
+def test_an_error_in_the_filters_stops_the_decoding_thread(tmp_path: Path, monkeypatch) -> None:
+    calls = {"n": 0}
+    real = video_mod.analysis.grey_analysis_image
+
+    def failing(frame, width):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise RuntimeError("boom")
+        return real(frame, width)
+
+    monkeypatch.setattr(video_mod.analysis, "grey_analysis_image", failing)
+    before = {t.name for t in threading.enumerate()}
+    with pytest.raises(RuntimeError, match="boom"):
+        process_video(VIDEO, "v", tmp_path, FrameFilterConfig(min_interval_s=0),
+                      write_images=False)  # fmt: skip
+    assert "decode-ahead" not in {t.name for t in threading.enumerate()} - before
