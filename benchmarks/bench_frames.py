@@ -204,6 +204,8 @@ def whole_process_suite(
         f"{'dec fps':>8s} {'frames fps':>10s} {'ratio':>6s} {'cpu ratio':>9s} {'kept':>5s}"
     )
     for name, paths, n, extra in suites:
+        if not paths:  # --shorts 0
+            continue
         dec_w, dec_c, fr_w, fr_c = [], [], [], []
         for _ in range(repeats):
             w, c = _timed([sys.executable, "-c", _DECODE_ONLY, *map(str, paths)])
