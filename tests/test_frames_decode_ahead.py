@@ -43,17 +43,21 @@ def test_decode_ahead_gives_what_decoding_in_line_gives(tmp_path: Path, cfg) -> 
     assert a[0]["kept"] > 0
 
 
-def test_an_error_in_the_filters_stops_the_decoding_thread(tmp_path: Path, monkeypatch) -> None:
+@pytest.mark.parametrize("where", ["grey_analysis_image", "sharpness"], ids=["reader", "filters"])
+def test_an_error_on_either_thread_stops_the_decoding_thread(
+    tmp_path: Path, monkeypatch, where: str
+) -> None:
+    """The analysis image is made on the decoding thread, sharpness on the filters' one."""
     calls = {"n": 0}
-    real = video_mod.analysis.grey_analysis_image
+    real = getattr(video_mod.analysis, where)
 
-    def failing(frame, width):
+    def failing(*a):
         calls["n"] += 1
         if calls["n"] == 5:
             raise RuntimeError("boom")
-        return real(frame, width)
+        return real(*a)
 
-    monkeypatch.setattr(video_mod.analysis, "grey_analysis_image", failing)
+    monkeypatch.setattr(video_mod.analysis, where, failing)
     before = {t.name for t in threading.enumerate()}
     with pytest.raises(RuntimeError, match="boom"):
         process_video(VIDEO, "v", tmp_path, FrameFilterConfig(min_interval_s=0),

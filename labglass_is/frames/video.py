@@ -269,12 +269,15 @@ _AHEAD = 8
 
 
 class _FrameSource:
-    """The grabbed frames of a capture as ``(index, t, skip, retrieved, frame)``, in order.
+    """The grabbed frames of a capture as ``(index, t, skip, retrieved, frame, gray)``, in
+    order.
 
     ``skip`` names the stage that rejects a frame before it is converted (range, stride,
-    minimum interval), as the filters would; otherwise the frame is retrieved. With ``ahead``,
-    grabbing and converting run on a thread of their own, up to ``_AHEAD`` frames ahead of
-    the filters, which take most of the rest of the time (OpenCV releases the GIL in both).
+    minimum interval), as the filters would; otherwise the frame is retrieved and its grey
+    analysis image made. With ``ahead``, grabbing, converting and the analysis image run on a
+    thread of their own, up to ``_AHEAD`` frames ahead of the filters, which take the rest of
+    the time (OpenCV releases the GIL in all of it; the analysis image goes to this thread
+    because it balances the two: on 768x576 footage it costs about as much as converting).
     The minimum-interval check then reads a ``last_kept_t`` that may lag behind the filters'
     own; a lagging value is older, so the thread skips no frame the filters would convert (it
     may convert a few they then skip, which the caller checks again).
@@ -296,19 +299,21 @@ class _FrameSource:
             index += 1
             t = self.stamp(self.cap, index)
             if t < cfg.start_s:
-                yield index, t, "out_of_range", False, None
+                yield index, t, "out_of_range", False, None, None
                 continue
             if cfg.end_s is not None and t > cfg.end_s:
-                yield index, t, "out_of_range", False, None
+                yield index, t, "out_of_range", False, None, None
                 return
             if index % cfg.stride:
-                yield index, t, "stride", False, None
+                yield index, t, "stride", False, None, None
                 continue
             if t - self.last_kept_t < cfg.min_interval_s - 1e-9:
-                yield index, t, "min_interval", False, None
+                yield index, t, "min_interval", False, None, None
                 continue
             ok, frame = self.cap.retrieve()
-            yield index, t, None, bool(ok), frame
+            good = bool(ok) and frame is not None
+            gray = analysis.grey_analysis_image(frame, cfg.analysis_width) if good else None
+            yield index, t, None, good, frame, gray
 
     def _run(self) -> None:
         try:
@@ -390,7 +395,7 @@ def _decode_and_filter(
 
     frames = _FrameSource(cap, config, stamp, ahead=decode_ahead)
     try:
-        for index, t, skip, retrieved, frame in frames:
+        for index, t, skip, retrieved, frame, gray in frames:
             report.frames_read = index + 1
             pending += 1
             if progress is not None and pending >= 16:
@@ -405,7 +410,7 @@ def _decode_and_filter(
             if t - last_kept_t < config.min_interval_s - 1e-9:
                 drop("min_interval")
                 continue
-            if not retrieved or frame is None:
+            if not retrieved or frame is None or gray is None:
                 drop("decode_error")
                 decode_errors_in_row += 1
                 if decode_errors_in_row >= _MAX_CONSECUTIVE_DECODE_ERRORS:
@@ -413,7 +418,6 @@ def _decode_and_filter(
                     break
                 continue
             decode_errors_in_row = 0
-            gray = analysis.grey_analysis_image(frame, config.analysis_width)
             h: int | None = None  # the pHash costs as much as the block gate: only when needed
             gate_score: float | None = None
             if last_kept_gray is not None and last_kept_gray.shape != gray.shape:
