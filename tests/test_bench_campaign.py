@@ -52,6 +52,7 @@ def test_a_row_is_trained_under_the_budget_and_scored_with_its_curve(campaign):
     test = json.loads((work / "track_mini" / "test.json").read_text())
     assert not {i["file_name"] for i in val["images"]} & {i["file_name"] for i in test["images"]}
     assert rec["data"]["n_images"] == len(test["images"])
+    assert "reported_in_paper.yaml` absent" not in (board / "README.md").read_text()
     assert (board / "README.md").is_file() and "edge-yolo-baseline-n" in (
         board / "README.md"
     ).read_text()

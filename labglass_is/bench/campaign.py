@@ -375,6 +375,7 @@ def run_campaign(
     ``work/rows/<row>/``. ``score`` replaces :func:`.runner.run_benchmark` (tests).
     """
     from .leaderboard import build_leaderboard
+    from .measured import copy_reported_table
     from .runner import run_benchmark
 
     b = budget or CampaignBudget()
@@ -413,6 +414,7 @@ def run_campaign(
     table = _seed_table(leaderboard, b, [r for r in results if r.seed_records], data_name)
     if table is not None:
         log(f"campaign: Table II over seeds -> {table}")
+    copy_reported_table(leaderboard)
     build_leaderboard(leaderboard)
     return results
 

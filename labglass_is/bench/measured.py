@@ -38,6 +38,15 @@ class MeasuredBudget:
     warmup: int = 10
 
 
+def copy_reported_table(board: Path) -> None:
+    """The paper's Tables I-II as transcribed (``leaderboard/reported_in_paper.yaml``), into a
+    board that has none, so that it renders both tables (never mixed)."""
+    rep = REPO_LEADERBOARD / REPORTED_FILE
+    if rep.is_file() and not (board / REPORTED_FILE).exists():
+        board.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(rep, board / REPORTED_FILE)
+
+
 def reproduce_measured_rows(
     leaderboard: Path = Path("leaderboard"),
     work: Path = Path("runs/measured"),
@@ -141,9 +150,7 @@ def run_demo_benchmark(
     record), the paper's reported rows copied in so the rendered board shows both tables.
     """
     out_root.mkdir(parents=True, exist_ok=True)
-    rep = REPO_LEADERBOARD / REPORTED_FILE
-    if rep.is_file() and not (out_root / REPORTED_FILE).exists():
-        shutil.copyfile(rep, out_root / REPORTED_FILE)
+    copy_reported_table(out_root)
     run_benchmark(
         BenchRun(
             gt=gt,
