@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import re
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -282,7 +283,12 @@ def test_budget_clock_reserves_validation_and_saving():
     from labglass_is.models.train import _BudgetClock
 
     clock = _BudgetClock(batch=4, n_val_images=40)
-    clock.stepped(1.0)
+    clock.stepped(20.0)  # a first step that paid one-time costs
+    assert not clock.would_overrun(time.monotonic() + 1.0)  # it alone stops nothing in time
+    assert clock.would_overrun(time.monotonic() - 0.1)
+    clock.stepped(1.0)  # the second replaces it
+    assert clock.step_s == pytest.approx(1.0)
+    assert clock.would_overrun(time.monotonic() + 1.0)
     # before any validation: estimated from the step time (40 images, a third of a step each)
     assert clock.reserve() == pytest.approx(2.0 + 40 * 0.6 * 1.0 / 4 + 1.5)
     clock.validated(30.0)

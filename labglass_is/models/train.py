@@ -662,11 +662,18 @@ class _BudgetClock:
         self.step_s: float | None = None
         self.val_s: float | None = None
         self.save_s = 1.0
+        self.n_steps = 0
 
     def stepped(self, seconds: float) -> None:
-        # a smoothed step time: one slow step (a page fault, a neighbour's burst) should not
-        # stop a run, a machine that became busy should
-        self.step_s = seconds if self.step_s is None else 0.7 * self.step_s + 0.3 * seconds
+        self.n_steps += 1
+        if self.n_steps <= 2:
+            # the first step of a session pays one-time costs (allocations, kernel choice, the
+            # label cache of its images): the second, the first at the running rate, replaces it
+            self.step_s = seconds
+        else:
+            # smoothed: one slow step (a page fault, a neighbour's burst) should not stop a
+            # run, a machine that became busy should
+            self.step_s = 0.7 * (self.step_s or seconds) + 0.3 * seconds
 
     def validated(self, seconds: float) -> None:
         self.val_s = seconds
@@ -686,6 +693,10 @@ class _BudgetClock:
         return val + 1.5 * self.save_s
 
     def would_overrun(self, deadline: float) -> bool:
+        if self.n_steps == 1:
+            # the first step's time is not the rate (above): alone it never stops a run that
+            # still has time (beside two burners a first step once took 20.4 s of a 45 s budget)
+            return time.monotonic() > deadline
         return time.monotonic() + (self.step_s or 0.0) + self.reserve() > deadline
 
 
