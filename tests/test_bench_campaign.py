@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -162,3 +163,24 @@ def test_a_row_that_predicts_nothing_is_named_as_measuring_nothing(campaign):
     fake.write_text(json.dumps(doc))
     assert dataclasses.replace(res, record=fake, seed_records=[]).empty_records() == [fake]
     fake.unlink()
+
+
+def test_the_board_says_how_each_training_ended(campaign):
+    board, *_ = campaign
+    text = (board / "README.md").read_text()
+    assert re.search(r"Training: stopped: (budget|completed); \d+/\d+ epochs; \d+ s training", text)
+
+
+def test_training_line_reads_every_kind_of_trainer():
+    from labglass_is.bench.leaderboard import training_line
+
+    edge = {"stop_reason": "completed", "epochs_completed": 38, "epochs_planned": 38,
+            "elapsed_s": 3835.5, "val_s": 307.1, "core_s": 7299.7,
+            "load_1min": {"mean": 2.31, "max": 4.18, "samples": 129}}  # fmt: skip
+    assert training_line(edge) == (
+        "stopped: completed; 38/38 epochs; 3528 s training + 307 s validation; 7299.7 core-s; "
+        "load 2.31 mean, 4.18 max"
+    )
+    mm = {"stop_reason": "budget", "iterations": 120, "elapsed_s": 3600.0}
+    assert training_line(mm) == "stopped: budget; 120 iterations; 3600 s training"
+    assert training_line(None) == "" and training_line({"epochs_completed": 3}) == ""

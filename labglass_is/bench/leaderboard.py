@@ -10,6 +10,7 @@ params), sorted by BF; every measured row states its hardware and the command th
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,37 @@ class Row:
     command: str = ""
     source: str = ""
     note: str = ""
+    training: str = ""  # how the training ended, in one line (records that carry one)
+
+
+def training_line(t: Mapping[str, Any] | None) -> str:
+    """How a record's training ended: stop reason, epochs or iterations done, seconds, the
+    load it ran under (the campaign's records; docs/benchmark_track.md)."""
+    if not t or not t.get("stop_reason"):
+        return ""
+    parts = [f"stopped: {t['stop_reason']}"]
+    if t.get("epochs_completed") is not None:
+        planned = t.get("epochs_planned")
+        parts.append(
+            f"{t['epochs_completed']}" + (f"/{planned}" if planned is not None else "") + " epochs"
+        )
+    elif t.get("iterations") is not None:
+        parts.append(f"{t['iterations']} iterations")
+    if t.get("elapsed_s") is not None:
+        val = t.get("val_s")
+        parts.append(
+            f"{float(t['elapsed_s']) - float(val or 0):.0f} s training"
+            + (f" + {float(val):.0f} s validation" if val else "")
+        )
+    if t.get("core_s") is not None:
+        parts.append(f"{t['core_s']} core-s")
+    load = t.get("load_1min")
+    if isinstance(load, Mapping) and load.get("samples"):
+        parts.append(f"load {load['mean']} mean, {load['max']} max")
+    curve = t.get("curve") or []
+    if curve:
+        parts.append(f"learning curve: {len(curve)} points in the record")
+    return "; ".join(parts)
 
 
 #: The paper's Table I score columns, in its order.
@@ -75,6 +107,7 @@ def row_from_record(rec: LoadedRecord) -> Row:
         command=d["command"],
         source=rec.path.name,
         note="; ".join(d.get("notes") or []),
+        training=training_line(d.get("training")),
     )
 
 
@@ -362,6 +395,8 @@ def build_leaderboard(root: str | Path) -> LeaderboardBuild:
             f"  {r.command}",
             "  ```",
         ]
+        if r.training:
+            lines += ["", f"  Training: {r.training}."]
     lines += ["", "## Reported in the paper (not measured here)", ""]
     if reported:
         lines += [*_table(reported, measured=False), ""]
