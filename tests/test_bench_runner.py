@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -61,6 +62,44 @@ def test_coco_results_end_to_end_record(split, tmp_path, run_cli):
     assert not partial_path_for(out).exists()
     code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
     assert code == 0 and "all 1 records reproduce" in stdout
+
+
+def test_a_gt_stored_compressed_verifies(split, tmp_path, run_cli) -> None:
+    """``--store-gt NAME.json.gz`` keeps a board's GT small; verify reads it as the plain file
+    (its sha256 is the plain JSON's) and fails when it changes."""
+    import gzip
+
+    gt, images = split
+    res = tmp_path / "res.json"
+    res.write_text(json.dumps(_results_from_gt(gt)))
+    out = tmp_path / "lb" / "results" / "shifted.json"
+    stored = tmp_path / "lb" / "data" / "gt.json.gz"
+    code, _, err = run_cli(
+        "bench",
+        "run",
+        "--adapter",
+        "coco-results",
+        "--weights",
+        res,
+        "--data",
+        gt,
+        "--images",
+        images,
+        "--out",
+        out,
+        "--store-gt",
+        stored,
+    )
+    assert code == 0, err  # fmt: skip
+    assert read_record(out)["data"]["gt"] == "../data/gt.json.gz"
+    assert gzip.decompress(stored.read_bytes()) == Path(gt).read_bytes()
+    code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
+    assert code == 0 and "all 1 records reproduce" in stdout
+    doc = json.loads(Path(gt).read_text())
+    doc["annotations"][0]["iscrowd"] = 1
+    stored.write_bytes(gzip.compress(json.dumps(doc).encode()))
+    code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
+    assert code != 0 and "changed" in stdout
 
 
 @pytest.mark.parametrize(

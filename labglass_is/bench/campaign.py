@@ -248,7 +248,7 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         out=str(run / "train"),
         max_minutes=b.minutes,
         # the learning curve is measured on the side: the other trainers validate nothing, and
-        # scoring ~8,000 detections an epoch took a third of the wall clock when it counted
+        # scoring up to 8,000 detections cut into the schedule when it counted
         budget_counts_val=False,
         val_every=VAL_EVERY,
     )
@@ -472,7 +472,7 @@ def _run_one(
                 settings=dict(trained.get("settings") or {}),
                 name=name,
                 threads=b.threads,
-                copy_gt_to=leaderboard / "data" / f"track_{b.track}_test.json",
+                copy_gt_to=leaderboard / "data" / f"track_{b.track}_test.json.gz",
                 data_name=data_name,
                 training=training,
                 notes=[f"trained here: {b.line()}"]

@@ -132,7 +132,36 @@ class LoadedRecord:
 
     @property
     def gt_path(self) -> Path:
-        return self.resolve(self.doc["data"]["gt"])
+        """The GT as plain COCO JSON, whatever it is stored as (see :func:`plain_gt`)."""
+        return plain_gt(self.resolve(self.doc["data"]["gt"]))
+
+
+# (path, size, mtime) -> the unpacked file: a stored GT that changes is unpacked again
+_UNPACKED: dict[tuple[Path, int, int], Path] = {}
+
+
+def plain_gt(path: Path) -> Path:
+    """``path``, or for a stored ``.gz`` (a board keeps a large test GT compressed: 7.6 MB of
+    polygons pack into 1.1 MB) its content unpacked into a temporary file, once per process
+    and version of the file. The record's ``gt_sha256`` is of the plain JSON, so it checks the
+    unpacked bytes."""
+    if path.suffix != ".gz" or not path.is_file():
+        return path
+    st = path.stat()
+    key = (path.resolve(), st.st_size, st.st_mtime_ns)
+    if key not in _UNPACKED:
+        import atexit
+        import gzip
+        import shutil
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix="labglass_gt_"))
+        atexit.register(shutil.rmtree, folder, True)
+        plain = folder / path.stem  # name.json.gz -> name.json
+        with gzip.open(path, "rb") as src, plain.open("wb") as dst:
+            shutil.copyfileobj(src, dst)
+        _UNPACKED[key] = plain
+    return _UNPACKED[key]
 
 
 def load_records(results_dir: str | Path) -> list[LoadedRecord]:

@@ -25,7 +25,7 @@ import numpy as np
 from ..adapters import Adapter, load_adapter, sha256_file
 from ..adapters.baseline_config import BaselineConfig
 from ..adapters.registry import load_baseline_config, require_available, resolve
-from ..atomic import write_json
+from ..atomic import write_bytes, write_json
 from ..dataset import Dataset
 from ..errors import LabglassError
 from ..io.coco import read_coco
@@ -501,7 +501,12 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
         gt_store = Path(run.copy_gt_to)
         gt_store.parent.mkdir(parents=True, exist_ok=True)
         if gt_store.resolve() != Path(run.gt).resolve():
-            shutil.copyfile(run.gt, gt_store)
+            if gt_store.suffix == ".gz":  # compressed, reproducibly (no timestamp in it)
+                import gzip
+
+                write_bytes(gt_store, gzip.compress(Path(run.gt).read_bytes(), 9, mtime=0))
+            else:
+                shutil.copyfile(run.gt, gt_store)
     record = {
         "schema": SCHEMA,
         "name": run.name or (cfg.name if cfg else out.stem),

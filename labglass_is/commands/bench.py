@@ -78,7 +78,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--store-gt",
         type=Path,
-        help="copy the GT here and point the record at it (for committed records)",
+        help="copy the GT here and point the record at it (for committed records; a name "
+        "ending in .gz stores it compressed)",
     )
     r.add_argument("--data-name", help="name of the split shown on the leaderboard")
     r.add_argument("--note", action="append", default=[], help="note stored in the record")
