@@ -2,6 +2,7 @@
 
     python leaderboard/campaign.py                         # all rows, 60 min each, 2 threads
     python leaderboard/campaign.py --rows yolo11n-seg maskrcnn-r50
+    python leaderboard/campaign.py --rows edge-yolo-full-n --seeds 1   # seed 0 now, 1-2 later
     python leaderboard/campaign.py --minutes 5 --track mini --board /tmp/board --work /tmp/w
 
 Resumable: rerun the same command after an interruption; trained rows with the same budget are
@@ -27,6 +28,9 @@ if __name__ == "__main__":
     ap.add_argument("--batch", type=int, default=CampaignBudget.batch)
     ap.add_argument("--threads", type=int, default=CampaignBudget.threads)
     ap.add_argument("--val-scenes", type=int, default=CampaignBudget.val_scenes)
+    ap.add_argument(
+        "--seeds", type=int, default=None, help="only the first N seeds of each row (default: all)"
+    )
     ap.add_argument("--board", type=Path, default=None, help="default leaderboard/track_<track>")
     ap.add_argument("--work", type=Path, default=Path("runs/campaign"))
     args = ap.parse_args()
@@ -40,7 +44,9 @@ if __name__ == "__main__":
         val_scenes=args.val_scenes,
     )
     board = args.board or Path("leaderboard") / f"track_{args.track}"
-    results = run_campaign(board, args.work, budget=budget, rows=args.rows, progress=True)
+    results = run_campaign(
+        board, args.work, budget=budget, rows=args.rows, progress=True, max_seeds=args.seeds
+    )
     empty = []
     for r in results:
         what = "trained and scored" if r.retrained else ("scored" if r.rescored else "reused")

@@ -151,8 +151,17 @@ def test_pointrend_trains_predicts_and_scores(split, tmp_path):
     _need_mmdet()
     # nms and RoIAlign (forward and backward) run through the stand-in ops
     # an untrained model keeps 100 boxes, each refined point by point: cap them for speed
-    _, ad, rec = _train_and_score("pointrend", split, tmp_path, settings={"max_per_img": 10})
+    res, ad, rec = _train_and_score("pointrend", split, tmp_path, settings={"max_per_img": 10})
     assert type(ad).__name__ == "MMDetPointRendAdapter"
+    # its config freezes the stem and every norm for ImageNet weights; from random weights the
+    # whole backbone trains, and the lr follows the batch (0.02 for 16 images, ours 2)
+    assert "lr 0.0025 scaled linearly" in res.budget
+    import torch
+
+    state = torch.load(res.weights, map_location="cpu", weights_only=True)["state_dict"]
+    assert state["backbone.bn1.running_mean"].abs().sum() > 0  # norms in train mode
+    backbone = ad.model.backbone
+    assert all(p.requires_grad for p in backbone.parameters())
     assert 0 < rec["predictions"]["n"] <= 2 * 10
     assert rec["model"]["model"].startswith("point_rend/")
 

@@ -87,6 +87,18 @@ def test_three_seeds_feed_table_ii_and_only_the_first_is_a_board_row(campaign):
     assert "0.08 min wall-clock of training per model" in md and "| baseline |" in md
 
 
+def test_max_seeds_runs_only_the_first_seeds_and_keeps_the_others(campaign, tmp_path):
+    board, work, rows, (first,) = campaign
+    (one,) = run_campaign(
+        board, work, budget=TINY, rows=rows, score=_score_untimed, log=lambda s: None,
+        max_seeds=1,
+    )  # fmt: skip
+    assert not one.retrained and one.seed_records == []
+    assert all(p.is_file() for p in first.seed_records)  # seeds 1 and 2 stay on the board
+    with pytest.raises(LabglassError, match="max_seeds"):
+        run_campaign(tmp_path / "b", tmp_path / "w", budget=TINY, rows=rows, max_seeds=0)
+
+
 def test_a_rerun_reuses_and_a_new_budget_retrains(campaign):
     board, work, rows, _ = campaign
     (again,) = run_campaign(

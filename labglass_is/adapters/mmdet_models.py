@@ -6,7 +6,8 @@ One place for what the SOLO/SOLOv2, YOLACT and PointRend adapters and their trai
   ships no compiled ops) and the pinned versions checked;
 - a config from ``mmdet/.mim/configs`` (or a file), adapted to LabGlass-IS: every
   ``num_classes`` set to the taxonomy's size, backbone ``init_cfg`` removed (no pretrained weights
-  can be downloaded: random initialisation), the image size scaled to ours;
+  can be downloaded: random initialisation) and nothing in it frozen (frozen stages and norms
+  only make sense for pretrained weights), the image size scaled to ours;
 - a checkpoint of our own training that records the whole resolved config and the class names,
   so the adapter rebuilds exactly the trained model from the weights file alone.
 """
@@ -154,6 +155,7 @@ def labglass_config(
     backbone = cfg["model"].get("backbone", {})
     backbone["init_cfg"] = None
     backbone.pop("pretrained", None)
+    _trainable_from_scratch(backbone)
     cfg["model"].pop("pretrained", None)
     if image_size is not None:
         factor = size_factor(cfg, int(image_size))
@@ -172,6 +174,21 @@ def labglass_config(
         "image_size": image_size,
     }
     return cfg
+
+
+def _trainable_from_scratch(backbone: dict[str, Any]) -> None:
+    """Unfreeze what the configs freeze for ImageNet weights. Frozen stages and batch norm
+    in eval mode keep pretrained statistics; from random weights they keep a random stem and
+    normalisation by mean 0, variance 1 forever (PointRend's caffe config freezes every norm
+    layer), which trains a deep ResNet with no normalisation at all. Training from scratch
+    needs every layer and every norm trained (He et al., "Rethinking ImageNet Pre-training")."""
+    if not backbone.get("type", "").startswith("ResNet"):
+        return
+    backbone["frozen_stages"] = -1
+    backbone["norm_eval"] = False
+    norm = dict(backbone.get("norm_cfg") or {"type": "BN"})
+    norm["requires_grad"] = True
+    backbone["norm_cfg"] = norm
 
 
 def build_model(cfg: dict[str, Any], device: str = "cpu") -> Any:

@@ -368,11 +368,14 @@ def run_campaign(
     score: Callable[..., Any] | None = None,
     progress: bool = False,
     log: Callable[[str], None] = print,
+    max_seeds: int | None = None,
 ) -> list[RowResult]:
     """Train and score ``rows`` (default: all, in :data:`ROWS` order) and re-render the board.
 
     Records go to ``leaderboard/results/<row>.json``; each row's training lives in
     ``work/rows/<row>/``. ``score`` replaces :func:`.runner.run_benchmark` (tests).
+    ``max_seeds`` runs only the first seeds of each row (a session too short for all three
+    trains one; a later run with more adds the rest and reuses what is done).
     """
     from .leaderboard import build_leaderboard
     from .measured import copy_reported_table
@@ -383,6 +386,8 @@ def run_campaign(
     unknown = [n for n in wanted if n not in ROW_NAMES]
     if unknown:
         raise LabglassError(f"unknown campaign row(s) {unknown}; known: {', '.join(ROW_NAMES)}")
+    if max_seeds is not None and max_seeds < 1:
+        raise LabglassError(f"max_seeds must be >= 1, got {max_seeds}")
     chosen = [r for r in ROWS if r.name in wanted]
     if any(r.kind == "yolo-fastsam" for r in chosen) and "yolo11n-seg" not in wanted:
         chosen.insert(0, next(r for r in ROWS if r.name == "yolo11n-seg"))  # its detector
@@ -396,7 +401,7 @@ def run_campaign(
     done: dict[str, dict] = {}
     results: list[RowResult] = []
     for row in chosen:
-        for k, row_seed in enumerate(row.seeds):
+        for k, row_seed in enumerate(row.seeds[:max_seeds]):
             rb = b if row_seed == b.seed else replace(b, seed=row_seed)
             seed_name = row.name if k == 0 else f"{row.name}-seed{row_seed}"
             # the first seed is the board's row; the others only feed Table II (seeds/)

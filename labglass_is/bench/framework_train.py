@@ -8,8 +8,11 @@ split) in the form the adapter loads.
 
 - MMDetection (``solo``, ``yolact``, ``pointrend``): the config from the mmdet wheel adapted by
   :func:`labglass_is.adapters.mmdet_models.labglass_config`, run by mmengine's ``Runner`` with an
-  iteration-based loop, the config's optimiser and its linear warm-up (the configs' step decay
-  is epoch-based and far beyond a CPU budget, so it is dropped, and said so in the budget line).
+  iteration-based loop, the config's optimiser with its lr scaled linearly from the config's base
+  batch to ours (mmdet's ``--auto-scale-lr``) and its linear warm-up (the configs' step decay
+  is epoch-based and far beyond a CPU budget, so it is dropped, and said so in the budget line);
+  the backbone is trained whole, norms included (frozen parts only make sense for pretrained
+  weights: :func:`labglass_is.adapters.mmdet_models.labglass_config`).
 - torchvision (``maskrcnn``): ``maskrcnn_resnet50_fpn`` and the reference recipe of
   ``references/detection`` (SGD momentum 0.9, weight decay 1e-4, lr 0.02 per 16 images, linear
   warm-up from 1/1000, horizontal flip).
@@ -163,8 +166,13 @@ def _train_mmdet(
     seconds = time.monotonic() - started
     iters = int(runner.iter)
     weights = out_dir / f"{adapter}.pth"
+    lr = run_cfg["optim_wrapper"]["optimizer"]["lr"]
     line = _budget_line(
-        f"mmdet {Path(config).name} (its optimiser and warm-up, no step decay)", iters, seconds, a
+        f"mmdet {Path(config).name} (its optimiser, lr {lr:g} scaled linearly to the batch, its "
+        "warm-up, no step decay; backbone unfrozen, norms trained)",
+        iters,
+        seconds,
+        a,
     )
     model = runner.model.module if hasattr(runner.model, "module") else runner.model
     mm.save_checkpoint(model, cfg, weights, extra={"budget": line, "iterations": iters})
@@ -227,6 +235,12 @@ def _runner_config(
     for key in ("test_dataloader", "test_evaluator", "test_cfg"):
         run.pop(key, None)
     run["train_cfg"] = {"type": "IterBasedTrainLoop", "max_iters": a["max_iters"]}
+    # the linear scaling rule, as mmdet's --auto-scale-lr applies it: the configs' lr is for
+    # their base batch (16 for most, 8 for YOLACT), ours is smaller
+    base = int((run.get("auto_scale_lr") or {}).get("base_batch_size") or a["batch_size"])
+    optimizer = run["optim_wrapper"]["optimizer"]
+    optimizer["lr"] = float(optimizer["lr"]) * a["batch_size"] / base
+    run.pop("auto_scale_lr", None)
     warmups = [
         dict(s, end=min(int(s.get("end", 500)), a["max_iters"]))
         for s in run.get("param_scheduler") or []
