@@ -355,7 +355,9 @@ def test_full_disk_during_frames_is_one_line_without_stray_temp_files(
 ) -> None:
     out = tiny_disk / "frames"
     r = subprocess.run(
-        labglass("frames", *videos, "--out", out, "--min-interval", "0", "--workers", "2"),
+        labglass(
+            "frames", *videos, "--out", out, "--min-interval", "0", "--workers", "2", "--quiet"
+        ),
         capture_output=True,
         text=True,
     )

@@ -131,3 +131,56 @@ def test_an_exact_repeat_is_found_first_among_many_equal_hashes() -> None:
     last = len(thumbs) - 1
     assert dec.keep[:last].all()  # no two noisy views agree to 0.999
     assert not dec.keep[last] and dec.duplicate_of[last] == 7 and dec.ssim_of[last] == 1.0
+
+
+def _groups(seed: int, sizes: list[int]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list]:
+    """Videos in a row: each its own few pictures, some shared with the video before it."""
+    hashes, sharp, thumbs, bounds = [], [], [], []
+    for g, n in enumerate(sizes):
+        # every other video reuses its predecessor's seed: its frames come close to that one's
+        h, s, t = _scene(seed + g - (g % 2), n_bases=2, n=n)
+        start = sum(len(x) for x in thumbs)
+        hashes.append(h)
+        sharp.append(s)
+        thumbs.append(t)
+        bounds.append((start, start + n))
+    flat = [t for ts in thumbs for t in ts]
+    return np.concatenate(hashes), np.concatenate(sharp), flat, bounds
+
+
+@given(
+    seed=st.integers(0, 10_000),
+    sizes=st.lists(st.integers(0, 8), min_size=1, max_size=5),
+    neighbours=st.sampled_from([0, 2, 8]),
+)
+@settings(max_examples=30, deadline=None)
+def test_a_group_apart_from_the_others_is_decided_alone_as_with_everything(
+    seed: int, sizes: list[int], neighbours: int
+) -> None:
+    from labglass_is.frames.dedup import groups_apart
+
+    hashes, sharp, thumbs, bounds = _groups(seed, sizes)
+    kw = {"max_hamming": MAX_HAMMING, "min_ssim": MIN_SSIM, "neighbours": neighbours}
+    apart = groups_apart(hashes, bounds, MAX_HAMMING)
+    for g, (a, b) in enumerate(bounds):  # against the definition, pair by pair
+        close = any(
+            imagehash.hamming(int(hashes[i]), int(hashes[j])) <= MAX_HAMMING
+            for i in range(a, b)
+            for j in range(len(hashes))
+            if not a <= j < b
+        )
+        assert apart[g] is (not close), g
+    everything = remove_near_duplicates(hashes, sharp, thumbs, **kw)
+    for g, (a, b) in enumerate(bounds):
+        if not apart[g]:
+            continue
+        alone = remove_near_duplicates(hashes, sharp, thumbs, subset=range(a, b), **kw)
+        assert not alone.keep[:a].any() and not alone.keep[b:].any()
+        assert np.array_equal(alone.keep[a:b], everything.keep[a:b])
+        ours = {i: j for i, j in everything.duplicate_of.items() if a <= i < b}
+        assert alone.duplicate_of == ours
+        assert alone.ssim_of == {i: everything.ssim_of[i] for i in ours}
+    # the groups that are not apart, decided together, are what everything decides for them
+    rest = [k for g, (a, b) in enumerate(bounds) if not apart[g] for k in range(a, b)]
+    together = remove_near_duplicates(hashes, sharp, thumbs, subset=rest, **kw)
+    assert np.array_equal(together.keep[rest], everything.keep[rest])

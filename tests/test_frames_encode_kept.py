@@ -57,6 +57,37 @@ def test_a_tiny_memory_budget_changes_nothing(
     assert _images(out) == _images(plain)
 
 
+def test_one_video_costs_one_duplicate_pass_and_an_old_part_is_decided_again(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+
+    from labglass_is.frames import extract as extract_mod
+
+    path, plain = static
+    calls: list[int] = []
+    real = extract_mod.remove_near_duplicates
+
+    def counted(*args, **kwargs):
+        calls.append(len(kwargs.get("subset") or args[0]))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(extract_mod, "remove_near_duplicates", counted)
+    out = tmp_path / "once"
+    extract_frames([path], out, CFG, progress=False)
+    assert calls == []  # the video's own pass decided; nothing else comes close to it
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    # a part written before parts kept their decision: the global pass decides it again, alike
+    (part,) = [p for p in (out / ".labglass_frames").rglob("*.json") if "own_pass" in p.read_text()]
+    doc = json.loads(part.read_text())
+    del doc["own_pass"]
+    part.write_text(json.dumps(doc))
+    extract_frames([path], out, CFG, progress=False)
+    assert len(calls) == 1 and calls[0] == len(doc["candidates"])
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)
+
+
 def test_a_lost_kept_frame_is_decoded_again(tmp_path: Path) -> None:
     video = fixture_path("lab_video", "graduated_cylinder_848x464.mp4")
     out = tmp_path / "out"

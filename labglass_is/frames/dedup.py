@@ -8,7 +8,7 @@ first, so that the pass stays linear on a still camera (docs/frames.md, "Near-du
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -144,6 +144,7 @@ def remove_near_duplicates(
     neighbours: int = 0,
     known_ssim: dict[tuple[int, int], float | None] | None = None,
     cache: DedupCache | None = None,
+    subset: Sequence[int] | None = None,
 ) -> DuplicateDecision:
     """Keep a set in which no item duplicates one of its compared kept neighbours (pHash close
     AND SSIM confirmed).
@@ -165,12 +166,19 @@ def remove_near_duplicates(
     ``min_ssim``" (a video's own pass stored them in its part); every value computed here is
     added to it, so the caller can store them in turn. ``cache`` carries thumbnail statistics
     from one pass to the next over the same items (more appended).
+
+    ``subset`` decides only those items (indices into the full arrays), as if the others did
+    not exist; they come back neither kept nor dropped. A subset that holds every item within
+    ``max_hamming`` of each of its items (a union of connected parts of the pHash graph)
+    gets exactly the decisions of the pass over all items: an item is only ever compared
+    with kept items that close to it.
     """
     n = len(hashes)
     h = np.ascontiguousarray(hashes, dtype=np.uint64)
     cache = DedupCache() if cache is None else cache
     look = cache.appearance(thumbs)
-    order = sorted(range(n), key=lambda k: (-float(sharpness[k]), k))
+    items = range(n) if subset is None else [int(k) for k in subset]
+    order = sorted(items, key=lambda k: (-float(sharpness[k]), k))
     keep = np.zeros(n, dtype=bool)
     kept: list[int] = []
     duplicate_of: dict[int, int] = {}
@@ -210,6 +218,34 @@ def remove_near_duplicates(
             ssim_of[i] = round(best[0], 4)
             stats.pop(i, None)  # never compared again
     return DuplicateDecision(keep, duplicate_of, ssim_of)
+
+
+def groups_apart(
+    hashes: np.ndarray, bounds: Sequence[tuple[int, int]], max_hamming: int
+) -> list[bool]:
+    """For each group ``hashes[start:end]`` (``bounds`` in order, not overlapping): True when
+    none of its items is within ``max_hamming`` bits of an item of another group. The pass over
+    such a group's items alone decides them as the pass over every item does (``subset`` of
+    :func:`remove_near_duplicates`), so a video's own decision stands in the global pass."""
+    h = np.ascontiguousarray(hashes, dtype=np.uint64)
+    starts = np.array([a for a, _ in bounds], dtype=np.int64)
+    apart = [True] * len(bounds)
+    rows = max(1, _CHUNK // 4)  # a block is rows x (items after the group) x 8 bytes
+    for g, (a, b) in enumerate(bounds):
+        later = h[b:]
+        if b <= a or not len(later):
+            continue
+        for start in range(a, b, rows):
+            hit = np.flatnonzero(
+                (
+                    imagehash.hamming_matrix(h[start : min(b, start + rows)], later) <= max_hamming
+                ).any(axis=0)
+            )
+            if len(hit):
+                apart[g] = False
+                for other in np.unique(np.searchsorted(starts, hit + b, side="right") - 1):
+                    apart[int(other)] = False
+    return apart
 
 
 def cluster_ids(hashes: np.ndarray, max_hamming: int) -> np.ndarray:

@@ -44,7 +44,7 @@ import numpy as np
 from ..atomic import write_bytes, write_json
 from ..errors import LabglassError
 from .config import FrameFilterConfig
-from .dedup import cluster_ids, remove_near_duplicates
+from .dedup import DuplicateDecision, cluster_ids, groups_apart, remove_near_duplicates
 from .manifest import MANIFEST_NAME, ManifestEntry, write_manifest
 from .video import (
     DROP_REASONS,
@@ -204,8 +204,40 @@ def _save_part(state: _State, result: VideoResult, signature: dict[str, Any], fp
             "report": result.report.to_dict(),
             "candidates": [c.to_dict() for c in result.candidates],
             "ssim_pairs": [list(p) for p in result.ssim_pairs],
+            "own_pass": _decision_to_dict(result.own_decision),
         },
         indent=None,
+    )
+
+
+def _decision_to_dict(d: DuplicateDecision | None) -> dict[str, Any] | None:
+    if d is None:
+        return None
+    return {
+        "kept": np.flatnonzero(d.keep).tolist(),
+        "duplicates": [[i, j, d.ssim_of[i]] for i, j in sorted(d.duplicate_of.items())],
+    }
+
+
+def _own_decision(part: dict[str, Any], n: int) -> DuplicateDecision | None:
+    """A part's own-pass decision over its ``n`` candidates; None where it has none (a part
+    of an older version) or it does not cover them all."""
+    d = part.get("own_pass")
+    if not isinstance(d, dict):
+        return None
+    keep = np.zeros(n, dtype=bool)
+    try:
+        kept = [int(k) for k in d["kept"]]
+        dups = {int(i): (int(j), float(v)) for i, j, v in d["duplicates"]}
+    except (KeyError, TypeError, ValueError):
+        return None
+    if any(not 0 <= k < n for k in [*kept, *dups]) or len(kept) + len(dups) != n:
+        return None
+    keep[kept] = True
+    if keep[list(dups)].any():
+        return None
+    return DuplicateDecision(
+        keep, {i: j for i, (j, _) in dups.items()}, {i: v for i, (_, v) in dups.items()}
     )
 
 
@@ -483,6 +515,8 @@ def _global_pass(
     items: list[tuple[str, str, Candidate]] = []
     thumbs: list[np.ndarray] = []
     known_ssim: dict[tuple[int, int], float | None] = {}
+    bounds: list[tuple[int, int]] = []  # each video's items
+    own: list[DuplicateDecision | None] = []
     for vid in sorted(parts):
         d = parts[vid]
         rep = VideoReport.from_dict(d["report"])
@@ -502,18 +536,11 @@ def _global_pass(
         for a, b, v in d.get("ssim_pairs", []):
             known_ssim[off + int(a), off + int(b)] = None if v is None else float(v)
         items.extend((vid, rep.video_path, c) for c in cands)
+        bounds.append((off, len(items)))
+        own.append(_own_decision(d, len(cands)))
 
     hashes = np.array([c.hash for _, _, c in items], dtype=np.uint64)
-    sharp = np.array([c.sharpness for _, _, c in items], dtype=np.float64)
-    decision = remove_near_duplicates(
-        hashes,
-        sharp,
-        thumbs,
-        max_hamming=config.dup_hamming,
-        min_ssim=config.dup_ssim,
-        neighbours=config.dup_neighbours,
-        known_ssim=known_ssim,
-    )
+    decision = _decide_duplicates(hashes, thumbs, items, bounds, own, known_ssim, config)
     kept_idx = np.flatnonzero(decision.keep)
     clusters = cluster_ids(hashes[kept_idx], config.cluster_hamming)
 
@@ -586,6 +613,49 @@ def _global_pass(
         duplicates=duplicates,
         config=config.to_dict(),
     )
+
+
+def _decide_duplicates(
+    hashes: np.ndarray,
+    thumbs: list[np.ndarray],
+    items: list[tuple[str, str, Candidate]],
+    bounds: list[tuple[int, int]],
+    own: list[DuplicateDecision | None],
+    known_ssim: dict[tuple[int, int], float | None],
+    config: FrameFilterConfig,
+) -> DuplicateDecision:
+    """The near-duplicate pass over every video's candidates. A video with none of its
+    candidates within ``dup_hamming`` of another video's keeps its own pass's decision, which
+    is what the pass over everything would decide for it (``groups_apart``); the others are
+    decided again together. One long video costs one pass, not two."""
+    apart = groups_apart(hashes, bounds, config.dup_hamming)
+    stands = [apart[g] and own[g] is not None for g in range(len(bounds))]
+    redo = [k for g, (a, b) in enumerate(bounds) if not stands[g] for k in range(a, b)]
+    keep = np.zeros(len(items), dtype=bool)
+    duplicate_of: dict[int, int] = {}
+    ssim_of: dict[int, float] = {}
+    if redo:
+        sharp = np.array([c.sharpness for _, _, c in items], dtype=np.float64)
+        together = remove_near_duplicates(
+            hashes,
+            sharp,
+            thumbs,
+            max_hamming=config.dup_hamming,
+            min_ssim=config.dup_ssim,
+            neighbours=config.dup_neighbours,
+            known_ssim=known_ssim,
+            subset=redo,
+        )
+        keep |= together.keep
+        duplicate_of.update(together.duplicate_of)
+        ssim_of.update(together.ssim_of)
+    for g, (a, _) in enumerate(bounds):
+        d = own[g]
+        if stands[g] and d is not None:
+            keep[a : a + len(d.keep)] = d.keep
+            duplicate_of.update({a + i: a + j for i, j in d.duplicate_of.items()})
+            ssim_of.update({a + i: v for i, v in d.ssim_of.items()})
+    return DuplicateDecision(keep, duplicate_of, ssim_of)
 
 
 def _add(d: dict[str, int], key: str, n: int) -> None:

@@ -24,7 +24,7 @@ from .. import imagehash
 from ..atomic import write_bytes
 from . import analysis
 from .config import FrameFilterConfig
-from .dedup import DedupCache, remove_near_duplicates
+from .dedup import DedupCache, DuplicateDecision, remove_near_duplicates
 
 
 def open_capture(path: Path) -> cv2.VideoCapture:
@@ -132,6 +132,8 @@ class VideoResult:
     thumbnails: np.ndarray  # (N, h, w) uint8, the SSIM thumbnails of the candidates
     # SSIMs the video's own duplicate pass computed, (i, j, ssim) over candidate positions
     ssim_pairs: list[tuple[int, int, float | None]] = field(default_factory=list)
+    # that pass's decision over all the candidates; None when there were none
+    own_decision: DuplicateDecision | None = None
 
 
 # Candidate frames are held in memory, not encoded, until the video's own near-duplicate pass
@@ -388,6 +390,7 @@ def _decode_and_filter(
     held_bytes = 0
     known: dict[tuple[int, int], float | None] = {}  # this video's SSIMs, computed once
     cache = DedupCache()  # and its thumbnails' statistics, from one pass to the next
+    window = _HeldWindow()
 
     def drop(reason: str) -> None:
         drops[reason] += 1
@@ -481,7 +484,7 @@ def _decode_and_filter(
             thumbs.append(thumb)
             if held_bytes > hold_bytes:
                 held_bytes = _release_held(
-                    held, candidates, thumbs, images_dir, config, known, cache, hold_bytes
+                    held, candidates, thumbs, images_dir, config, known, cache, hold_bytes, window
                 )
             since_kept.clear()
             last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
@@ -509,9 +512,10 @@ def _decode_and_filter(
     if report.message and report.status == "ok":
         report.status = "truncated"
     thumb_arr = np.stack(thumbs) if thumbs else np.zeros((0, 1, config.ssim_width), np.uint8)
-    pairs = _write_held(held, candidates, thumbs, images_dir, config, known, cache)
+    decision = _write_held(held, candidates, thumbs, images_dir, config, known, cache)
+    pairs = [(a, b, v) for (a, b), v in sorted(known.items())]
     report.seconds = round(time.perf_counter() - t0, 4)
-    return VideoResult(report, candidates, thumb_arr, pairs)
+    return VideoResult(report, candidates, thumb_arr, pairs, decision)
 
 
 def _own_pass(
@@ -520,8 +524,9 @@ def _own_pass(
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
     cache: DedupCache,
-) -> np.ndarray:
-    """Keep flags of the near-duplicate pass over this video's candidates so far."""
+    subset: list[int] | None = None,
+) -> DuplicateDecision:
+    """The near-duplicate pass over this video's candidates so far (or ``subset`` of them)."""
     return remove_near_duplicates(
         np.array([c.hash for c in candidates], dtype=np.uint64),
         np.array([c.sharpness for c in candidates], dtype=np.float64),
@@ -531,7 +536,16 @@ def _own_pass(
         neighbours=config.dup_neighbours,
         known_ssim=known,
         cache=cache,
-    ).keep
+        subset=subset,
+    )
+
+
+@dataclass
+class _HeldWindow:
+    """What the last overflow decided: the candidates it kept and how many there were then."""
+
+    kept: list[int] = field(default_factory=list)
+    seen: int = 0
 
 
 def _release_held(
@@ -543,11 +557,20 @@ def _release_held(
     known: dict[tuple[int, int], float | None],
     cache: DedupCache,
     hold_bytes: int,
+    window: _HeldWindow,
 ) -> int:
-    """Over the memory budget: forget the held frames the pass over the candidates so far
-    drops (should a later, sharper frame change that, the driver decodes them again), then
-    write the oldest until the rest fits. Returns the bytes still held."""
-    keep = _own_pass(candidates, thumbs, config, known, cache)
+    """Over the memory budget: forget the held frames that a pass drops, then write the oldest
+    until the rest fits. Returns the bytes still held.
+
+    The pass runs over the candidates the last overflow kept plus those added since, not over
+    all of them again: a long still video overflowed eight times, and each full pass cost as
+    much as the first. It only chooses what to keep in memory; the pass over every candidate
+    at the end decides, and a frame forgotten here that it keeps is decoded again by the
+    driver (:func:`write_frames_again`), one written here that it drops is parked."""
+    subset = window.kept + list(range(window.seen, len(candidates)))
+    keep = _own_pass(candidates, thumbs, config, known, cache, subset).keep
+    window.kept = [k for k in subset if keep[k]]
+    window.seen = len(candidates)
     kept = [h for h in held if keep[h[0]]]
     held.clear()
     held.extend(kept)
@@ -567,17 +590,19 @@ def _write_held(
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
     cache: DedupCache,
-) -> list[tuple[int, int, float | None]]:
-    """Run the near-duplicate pass over this video's candidates and write the held frames it
-    keeps (temp file + rename, no fsync per frame: it cost as much as the filters together;
-    the driver flushes once before it records the video as finished). Returns the SSIMs
-    computed for this video, for the global pass to reuse."""
-    if held:
-        keep = _own_pass(candidates, thumbs, config, known, cache)
-        for pos, name, frame in held:
-            if keep[pos]:
-                write_bytes(images_dir / name, _encode(frame, config))
-    return [(a, b, v) for (a, b), v in sorted(known.items())]
+) -> DuplicateDecision | None:
+    """Run the near-duplicate pass over all this video's candidates and write the held frames
+    it keeps (temp file + rename, no fsync per frame: it cost as much as the filters together;
+    the driver flushes once before it records the video as finished). Returns the decision,
+    which stands in the global pass where no other video comes close (``groups_apart``); the
+    SSIMs it computed stay in ``known`` for the global pass to reuse."""
+    if not candidates:
+        return None
+    decision = _own_pass(candidates, thumbs, config, known, cache)
+    for pos, name, frame in held:
+        if decision.keep[pos]:
+            write_bytes(images_dir / name, _encode(frame, config))
+    return decision
 
 
 # Past this many frames to the next wanted one, decoding again seeks rather than grabs on; a
