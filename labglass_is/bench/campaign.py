@@ -440,6 +440,7 @@ def _run_one(
     log: Callable[[str], None],
 ) -> RowResult:
     """Train (unless a matching run is there) and score (unless its record matches) one seed."""
+    from .records import pack_predictions
     from .runner import BenchRun
 
     # as it reads back from JSON (tuples become lists), so that a rerun can match it
@@ -487,6 +488,8 @@ def _run_one(
                 progress=progress,
             )
         )
+    if out.is_file():  # a test's stand-in scorer may write nothing
+        pack_predictions(out)  # a board is committed: a large prediction file goes as .gz
     return RowResult(row, out, trained, retrained, rescored)
 
 

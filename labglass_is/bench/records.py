@@ -128,23 +128,24 @@ class LoadedRecord:
 
     @property
     def predictions_path(self) -> Path:
-        return self.resolve(self.doc["predictions"]["path"])
+        """The predictions as plain COCO results JSON (see :func:`plain_json`)."""
+        return plain_json(self.resolve(self.doc["predictions"]["path"]))
 
     @property
     def gt_path(self) -> Path:
-        """The GT as plain COCO JSON, whatever it is stored as (see :func:`plain_gt`)."""
-        return plain_gt(self.resolve(self.doc["data"]["gt"]))
+        """The GT as plain COCO JSON, whatever it is stored as (see :func:`plain_json`)."""
+        return plain_json(self.resolve(self.doc["data"]["gt"]))
 
 
 # (path, size, mtime) -> the unpacked file: a stored GT that changes is unpacked again
 _UNPACKED: dict[tuple[Path, int, int], Path] = {}
 
 
-def plain_gt(path: Path) -> Path:
-    """``path``, or for a stored ``.gz`` (a board keeps a large test GT compressed: 7.6 MB of
-    polygons pack into 1.1 MB) its content unpacked into a temporary file, once per process
-    and version of the file. The record's ``gt_sha256`` is of the plain JSON, so it checks the
-    unpacked bytes."""
+def plain_json(path: Path) -> Path:
+    """``path``, or for a stored ``.gz`` (a board keeps a large test GT or prediction file
+    compressed: 7.6 MB of GT polygons pack into 1.1 MB) its content unpacked into a temporary
+    file, once per process and version of the file. A record's ``gt_sha256`` and predictions
+    ``sha256`` are of the plain JSON, so they check the unpacked bytes."""
     if path.suffix != ".gz" or not path.is_file():
         return path
     st = path.stat()
@@ -155,13 +156,47 @@ def plain_gt(path: Path) -> Path:
         import shutil
         import tempfile
 
-        folder = Path(tempfile.mkdtemp(prefix="labglass_gt_"))
+        folder = Path(tempfile.mkdtemp(prefix="labglass_unpacked_"))
         atexit.register(shutil.rmtree, folder, True)
         plain = folder / path.stem  # name.json.gz -> name.json
         with gzip.open(path, "rb") as src, plain.open("wb") as dst:
             shutil.copyfileobj(src, dst)
         _UNPACKED[key] = plain
     return _UNPACKED[key]
+
+
+#: prediction files larger than this are stored compressed on a board (tracked files stay small)
+PACK_BYTES = 4 * 1024 * 1024
+
+
+def pack_predictions(record: Path, min_bytes: int = PACK_BYTES) -> Path | None:
+    """Store the predictions of ``record`` as ``.gz`` beside it when they are larger than
+    ``min_bytes``; returns the new file, or None when nothing was packed.
+
+    Compressed reproducibly (no timestamp), the record then names the ``.gz`` and keeps the
+    sha256 of the plain JSON, which :func:`plain_json` unpacks for every reader. The plain
+    file goes last, after the record names the packed one, so an interruption leaves a
+    record that names an existing file."""
+    import gzip
+    import hashlib
+
+    from ..atomic import write_bytes, write_json
+
+    rec = LoadedRecord(record, read_record(record))
+    where = rec.resolve(rec.doc["predictions"]["path"])
+    if where.suffix == ".gz" or not where.is_file() or where.stat().st_size <= min_bytes:
+        return None
+    packed = where.with_name(where.name + ".gz")
+    write_bytes(packed, gzip.compress(where.read_bytes(), 9, mtime=0))
+    with gzip.open(packed, "rb") as f:
+        if hashlib.sha256(f.read()).hexdigest() != rec.doc["predictions"]["sha256"]:
+            packed.unlink()
+            raise LabglassError("predictions changed since they were scored", path=where)
+    doc = dict(rec.doc)
+    doc["predictions"] = {**doc["predictions"], "path": relative_to(packed, record.parent)}
+    write_json(record, doc)
+    where.unlink()
+    return packed
 
 
 def load_records(results_dir: str | Path) -> list[LoadedRecord]:
