@@ -102,6 +102,42 @@ def test_a_gt_stored_compressed_verifies(split, tmp_path, run_cli) -> None:
     assert code != 0 and "changed" in stdout
 
 
+def test_large_predictions_are_packed_and_still_verify(split, tmp_path, run_cli) -> None:
+    """A board is committed: :func:`pack_predictions` stores a large prediction file as .gz
+    (record names it, sha256 stays the plain JSON's); verify reads it and catches a change."""
+    import gzip
+
+    from labglass_is.bench.records import LoadedRecord, pack_predictions
+
+    gt, images = split
+    res = tmp_path / "res.json"
+    res.write_text(json.dumps(_results_from_gt(gt)))
+    out = tmp_path / "lb" / "results" / "shifted.json"
+    code, _, err = run_cli(
+        "bench", "run", "--adapter", "coco-results", "--weights", res, "--data", gt,
+        "--images", images, "--out", out, "--store-gt", tmp_path / "lb" / "data" / "gt.json",
+    )  # fmt: skip
+    assert code == 0, err
+    plain = out.with_name("shifted.predictions.json")
+    size = plain.stat().st_size
+    assert pack_predictions(out, min_bytes=size) is None  # small enough: left as it is
+    packed = pack_predictions(out, min_bytes=size - 1)
+    assert packed == plain.with_name(plain.name + ".gz") and not plain.exists()
+    rec = read_record(out)
+    assert rec["predictions"]["path"] == "shifted.predictions.json.gz"
+    assert LoadedRecord(out, rec).predictions_path.read_bytes() == gzip.decompress(
+        packed.read_bytes()
+    )
+    assert pack_predictions(out, min_bytes=0) is None  # packed already
+    code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
+    assert code == 0 and "all 1 records reproduce" in stdout
+    entries = json.loads(gzip.decompress(packed.read_bytes()))
+    entries[0]["score"] = 0.5
+    packed.write_bytes(gzip.compress(json.dumps(entries).encode()))
+    code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
+    assert code != 0 and "changed" in stdout
+
+
 @pytest.mark.parametrize(
     "corrupt, needle",
     [
