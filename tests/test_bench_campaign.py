@@ -64,6 +64,21 @@ def test_a_row_is_trained_under_the_budget_and_scored_with_its_curve(campaign):
     )
     row = throughput_table([rec]).splitlines()[2].split("|")
     assert row[1].strip() == "edge-yolo-baseline-n" and float(row[2]) > 0 and float(row[3]) > 0
+    # a row with no prediction at the threshold is marked as measuring nothing, and only then
+    nothing = rec["predictions"]["n_at_threshold"] == 0
+    text = (board / "README.md").read_text()
+    assert ("| edge-yolo-baseline-n ⁰ |" in text) is nothing
+    assert ("This row measures nothing" in text) is nothing
+
+
+def test_a_row_with_no_prediction_at_the_threshold_says_it_measures_nothing():
+    from labglass_is.bench.leaderboard import _nothing_line
+
+    rec = {"predictions": {"n": 497, "n_at_threshold": 0}, "evaluation": {"score_threshold": 0.25}}
+    assert "none of its 497 predictions reaches the score threshold 0.25" in _nothing_line(rec)
+    rec["predictions"]["n_at_threshold"] = 1
+    assert _nothing_line(rec) == ""
+    assert _nothing_line({"predictions": {}}) == ""  # older records: nothing claimed
 
 
 def test_three_seeds_feed_table_ii_and_only_the_first_is_a_board_row(campaign):

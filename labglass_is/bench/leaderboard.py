@@ -46,6 +46,9 @@ class Row:
     source: str = ""
     note: str = ""
     training: str = ""  # how the training ended, in one line (records that carry one)
+    # set when no prediction reaches the score threshold: its zeros measure the budget, not
+    # the model's boundary or mask quality
+    nothing: str = ""
 
 
 def training_line(t: Mapping[str, Any] | None) -> str:
@@ -108,6 +111,18 @@ def row_from_record(rec: LoadedRecord) -> Row:
         source=rec.path.name,
         note="; ".join(d.get("notes") or []),
         training=training_line(d.get("training")),
+        nothing=_nothing_line(d),
+    )
+
+
+def _nothing_line(d: Mapping[str, Any]) -> str:
+    p = d.get("predictions") or {}
+    if p.get("n_at_threshold") != 0:
+        return ""
+    thr = (d.get("evaluation") or {}).get("score_threshold")
+    return (
+        f"measures nothing: none of its {p.get('n', 0)} predictions reaches the score "
+        f"threshold {thr}, so every score is 0 by construction"
     )
 
 
@@ -232,6 +247,7 @@ def _table(
             _f(r.ms, nd) if r.ms_iqr is None or r.ms is None else f"{r.ms:.1f} ± {r.ms_iqr / 2:.1f}"
         )
         name = r.name + ("" if measured else " *(reported in the paper)*")
+        name += " ⁰" if measured and r.nothing else ""
         iv = (intervals or {}).get(r.name)
         cells = " | ".join(_score_cell(r, k, nd, iv) for k in TABLE_SCORES)
         lines.append(
@@ -372,7 +388,13 @@ def build_leaderboard(root: str | Path) -> LeaderboardBuild:
             f"`{INTERVALS_FILE}`, docs/metrics.md). {NOT_SIGNIFICANT}: the paired difference "
             "from the best row on the same test images has an interval that contains 0 (not "
             "significant). A score the bootstrap could not reproduce from the record's "
-            "per-image parts has no interval.",
+            "per-image parts has no interval."
+            + (
+                " ⁰: no prediction of the row reaches the score threshold; its zeros say "
+                "that its budget did not train it to a detection, not how good its masks are."
+                if any(r.nothing for r in measured)
+                else ""
+            ),
             "",
             f"Data: {', '.join(data_names)}. Measured rows are synthetic-benchmark results",
             "unless their data says otherwise; they are not comparable to the paper's numbers.",
@@ -397,6 +419,8 @@ def build_leaderboard(root: str | Path) -> LeaderboardBuild:
         ]
         if r.training:
             lines += ["", f"  Training: {r.training}."]
+        if r.nothing:
+            lines += ["", f"  ⁰ This row {r.nothing}."]
     lines += ["", "## Reported in the paper (not measured here)", ""]
     if reported:
         lines += [*_table(reported, measured=False), ""]
