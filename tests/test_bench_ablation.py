@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import pytest
@@ -85,4 +86,8 @@ def test_demo_benchmark_renders_both_tables(data, tmp_path):
     )
     text = build.readme.read_text()
     assert build.n_measured == 1 and build.n_reported >= 1
-    assert "| demo |" in text and "reported in the paper" in text
+    (rec,) = [p for p in (tmp_path / "board" / "results").glob("*.json")
+              if not p.name.endswith(".predictions.json")]  # fmt: skip
+    # untrained weights: a row with nothing at the score threshold is marked as measuring nothing
+    nothing = json.loads(rec.read_text())["predictions"]["n_at_threshold"] == 0
+    assert ("| demo ⁰ |" if nothing else "| demo |") in text and "reported in the paper" in text
