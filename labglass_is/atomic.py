@@ -128,6 +128,14 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     return Path(path)
 
 
+def write_gzip(path: str | Path, data: bytes) -> Path:
+    """``data`` gzip-compressed, reproducibly (no timestamp in the header): the same bytes
+    give the same file, so a committed board does not change when it is rewritten."""
+    import gzip
+
+    return write_bytes(path, gzip.compress(data, 9, mtime=0))
+
+
 def write_json(path: str | Path, obj: Any, *, indent: int | None = 2) -> Path:
     """Write JSON atomically with sorted-free, deterministic output (insertion order kept)."""
     text = json.dumps(obj, indent=indent, ensure_ascii=False, allow_nan=False)

@@ -29,26 +29,22 @@ def _results_from_gt(gt, shift: int = 1, score: float = 0.9) -> list[dict]:
     return shifted_results(gt, shift=shift, score=score)
 
 
-def test_coco_results_end_to_end_record(split, tmp_path, run_cli):
+def _run_shifted(run_cli, split, tmp_path, store_gt: Path) -> tuple[int, str, str, Path]:
+    """``bench run`` of the GT shifted by 1 px as COCO results, into a board under tmp_path."""
     gt, images = split
     res = tmp_path / "res.json"
     res.write_text(json.dumps(_results_from_gt(gt)))
     out = tmp_path / "lb" / "results" / "shifted.json"
     code, stdout, err = run_cli(
-        "bench",
-        "run",
-        "--adapter",
-        "coco-results",
-        "--weights",
-        res,
-        "--data",
-        gt,
-        "--images",
-        images,
-        "--out",
-        out,
-        "--store-gt",
-        tmp_path / "lb" / "data" / "gt.json",
+        "bench", "run", "--adapter", "coco-results", "--weights", res, "--data", gt,
+        "--images", images, "--out", out, "--store-gt", store_gt,
+    )  # fmt: skip
+    return code, stdout, err, out
+
+
+def test_coco_results_end_to_end_record(split, tmp_path, run_cli):
+    code, stdout, err, out = _run_shifted(
+        run_cli, split, tmp_path, tmp_path / "lb" / "data" / "gt.json"
     )
     assert code == 0, err
     rec = read_record(out)
@@ -69,28 +65,10 @@ def test_a_gt_stored_compressed_verifies(split, tmp_path, run_cli) -> None:
     (its sha256 is the plain JSON's) and fails when it changes."""
     import gzip
 
-    gt, images = split
-    res = tmp_path / "res.json"
-    res.write_text(json.dumps(_results_from_gt(gt)))
-    out = tmp_path / "lb" / "results" / "shifted.json"
+    gt, _ = split
     stored = tmp_path / "lb" / "data" / "gt.json.gz"
-    code, _, err = run_cli(
-        "bench",
-        "run",
-        "--adapter",
-        "coco-results",
-        "--weights",
-        res,
-        "--data",
-        gt,
-        "--images",
-        images,
-        "--out",
-        out,
-        "--store-gt",
-        stored,
-    )
-    assert code == 0, err  # fmt: skip
+    code, _, err, out = _run_shifted(run_cli, split, tmp_path, stored)
+    assert code == 0, err
     assert read_record(out)["data"]["gt"] == "../data/gt.json.gz"
     assert gzip.decompress(stored.read_bytes()) == Path(gt).read_bytes()
     code, stdout, _ = run_cli("leaderboard", "verify", tmp_path / "lb")
@@ -109,14 +87,7 @@ def test_large_predictions_are_packed_and_still_verify(split, tmp_path, run_cli)
 
     from labglass_is.bench.records import LoadedRecord, pack_predictions
 
-    gt, images = split
-    res = tmp_path / "res.json"
-    res.write_text(json.dumps(_results_from_gt(gt)))
-    out = tmp_path / "lb" / "results" / "shifted.json"
-    code, _, err = run_cli(
-        "bench", "run", "--adapter", "coco-results", "--weights", res, "--data", gt,
-        "--images", images, "--out", out, "--store-gt", tmp_path / "lb" / "data" / "gt.json",
-    )  # fmt: skip
+    code, _, err, out = _run_shifted(run_cli, split, tmp_path, tmp_path / "lb" / "data" / "gt.json")
     assert code == 0, err
     plain = out.with_name("shifted.predictions.json")
     size = plain.stat().st_size

@@ -66,13 +66,13 @@ def test_one_video_costs_one_duplicate_pass_and_an_old_part_is_decided_again(
 
     path, plain = static
     calls: list[int] = []
-    real = extract_mod.remove_near_duplicates
+    real = extract_mod.duplicate_pass  # the global pass's; the video's own runs in video.py
 
     def counted(*args, **kwargs):
-        calls.append(len(kwargs.get("subset") or args[0]))
+        calls.append(len(kwargs["subset"]))
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(extract_mod, "remove_near_duplicates", counted)
+    monkeypatch.setattr(extract_mod, "duplicate_pass", counted)
     out = tmp_path / "once"
     extract_frames([path], out, CFG, progress=False)
     assert calls == []  # the video's own pass decided; nothing else comes close to it

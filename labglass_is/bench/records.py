@@ -177,21 +177,18 @@ def pack_predictions(record: Path, min_bytes: int = PACK_BYTES) -> Path | None:
     sha256 of the plain JSON, which :func:`plain_json` unpacks for every reader. The plain
     file goes last, after the record names the packed one, so an interruption leaves a
     record that names an existing file."""
-    import gzip
     import hashlib
 
-    from ..atomic import write_bytes, write_json
+    from ..atomic import write_gzip, write_json
 
     rec = LoadedRecord(record, read_record(record))
     where = rec.resolve(rec.doc["predictions"]["path"])
     if where.suffix == ".gz" or not where.is_file() or where.stat().st_size <= min_bytes:
         return None
-    packed = where.with_name(where.name + ".gz")
-    write_bytes(packed, gzip.compress(where.read_bytes(), 9, mtime=0))
-    with gzip.open(packed, "rb") as f:
-        if hashlib.sha256(f.read()).hexdigest() != rec.doc["predictions"]["sha256"]:
-            packed.unlink()
-            raise LabglassError("predictions changed since they were scored", path=where)
+    data = where.read_bytes()
+    if hashlib.sha256(data).hexdigest() != rec.doc["predictions"]["sha256"]:
+        raise LabglassError("predictions changed since they were scored", path=where)
+    packed = write_gzip(where.with_name(where.name + ".gz"), data)
     doc = dict(rec.doc)
     doc["predictions"] = {**doc["predictions"], "path": relative_to(packed, record.parent)}
     write_json(record, doc)

@@ -25,7 +25,7 @@ import numpy as np
 from ..adapters import Adapter, load_adapter, sha256_file
 from ..adapters.baseline_config import BaselineConfig
 from ..adapters.registry import load_baseline_config, require_available, resolve
-from ..atomic import write_bytes, write_json
+from ..atomic import write_gzip, write_json
 from ..dataset import Dataset
 from ..errors import LabglassError
 from ..io.coco import read_coco
@@ -501,10 +501,8 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
         gt_store = Path(run.copy_gt_to)
         gt_store.parent.mkdir(parents=True, exist_ok=True)
         if gt_store.resolve() != Path(run.gt).resolve():
-            if gt_store.suffix == ".gz":  # compressed, reproducibly (no timestamp in it)
-                import gzip
-
-                write_bytes(gt_store, gzip.compress(Path(run.gt).read_bytes(), 9, mtime=0))
+            if gt_store.suffix == ".gz":
+                write_gzip(gt_store, Path(run.gt).read_bytes())
             else:
                 shutil.copyfile(run.gt, gt_store)
     record = {

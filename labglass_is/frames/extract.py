@@ -44,7 +44,7 @@ import numpy as np
 from ..atomic import write_bytes, write_json
 from ..errors import LabglassError
 from .config import FrameFilterConfig
-from .dedup import DuplicateDecision, cluster_ids, groups_apart, remove_near_duplicates
+from .dedup import DuplicateDecision, cluster_ids, groups_apart
 from .manifest import MANIFEST_NAME, ManifestEntry, write_manifest
 from .video import (
     DROP_REASONS,
@@ -52,6 +52,7 @@ from .video import (
     Measured,
     VideoReport,
     VideoResult,
+    duplicate_pass,
     open_capture,
     process_video,
     write_frames_again,
@@ -629,32 +630,21 @@ def _decide_duplicates(
     is what the pass over everything would decide for it (``groups_apart``); the others are
     decided again together. One long video costs one pass, not two."""
     apart = groups_apart(hashes, bounds, config.dup_hamming)
-    stands = [apart[g] and own[g] is not None for g in range(len(bounds))]
-    redo = [k for g, (a, b) in enumerate(bounds) if not stands[g] for k in range(a, b)]
+    standing = {g: d for g, d in enumerate(own) if apart[g] and d is not None}
+    redo = [k for g, (a, b) in enumerate(bounds) if g not in standing for k in range(a, b)]
     keep = np.zeros(len(items), dtype=bool)
     duplicate_of: dict[int, int] = {}
     ssim_of: dict[int, float] = {}
     if redo:
-        sharp = np.array([c.sharpness for _, _, c in items], dtype=np.float64)
-        together = remove_near_duplicates(
-            hashes,
-            sharp,
-            thumbs,
-            max_hamming=config.dup_hamming,
-            min_ssim=config.dup_ssim,
-            neighbours=config.dup_neighbours,
-            known_ssim=known_ssim,
-            subset=redo,
-        )
+        together = duplicate_pass([c for _, _, c in items], thumbs, config, known_ssim, subset=redo)
         keep |= together.keep
         duplicate_of.update(together.duplicate_of)
         ssim_of.update(together.ssim_of)
-    for g, (a, _) in enumerate(bounds):
-        d = own[g]
-        if stands[g] and d is not None:
-            keep[a : a + len(d.keep)] = d.keep
-            duplicate_of.update({a + i: a + j for i, j in d.duplicate_of.items()})
-            ssim_of.update({a + i: v for i, v in d.ssim_of.items()})
+    for g, d in standing.items():
+        a = bounds[g][0]
+        keep[a : a + len(d.keep)] = d.keep
+        duplicate_of.update({a + i: a + j for i, j in d.duplicate_of.items()})
+        ssim_of.update({a + i: v for i, v in d.ssim_of.items()})
     return DuplicateDecision(keep, duplicate_of, ssim_of)
 
 

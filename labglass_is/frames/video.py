@@ -12,7 +12,7 @@ import math
 import os
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -518,15 +518,16 @@ def _decode_and_filter(
     return VideoResult(report, candidates, thumb_arr, pairs, decision)
 
 
-def _own_pass(
-    candidates: list[Candidate],
+def duplicate_pass(
+    candidates: Sequence[Candidate],
     thumbs: list[np.ndarray],
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
-    cache: DedupCache,
-    subset: list[int] | None = None,
+    cache: DedupCache | None = None,
+    subset: Sequence[int] | None = None,
 ) -> DuplicateDecision:
-    """The near-duplicate pass over this video's candidates so far (or ``subset`` of them)."""
+    """The near-duplicate pass of ``config`` over ``candidates`` (or ``subset`` of them):
+    a video's own pass and the global pass over every video's."""
     return remove_near_duplicates(
         np.array([c.hash for c in candidates], dtype=np.uint64),
         np.array([c.sharpness for c in candidates], dtype=np.float64),
@@ -568,7 +569,7 @@ def _release_held(
     at the end decides, and a frame forgotten here that it keeps is decoded again by the
     driver (:func:`write_frames_again`), one written here that it drops is parked."""
     subset = window.kept + list(range(window.seen, len(candidates)))
-    keep = _own_pass(candidates, thumbs, config, known, cache, subset).keep
+    keep = duplicate_pass(candidates, thumbs, config, known, cache, subset).keep
     window.kept = [k for k in subset if keep[k]]
     window.seen = len(candidates)
     kept = [h for h in held if keep[h[0]]]
@@ -598,7 +599,7 @@ def _write_held(
     SSIMs it computed stay in ``known`` for the global pass to reuse."""
     if not candidates:
         return None
-    decision = _own_pass(candidates, thumbs, config, known, cache)
+    decision = duplicate_pass(candidates, thumbs, config, known, cache)
     for pos, name, frame in held:
         if decision.keep[pos]:
             write_bytes(images_dir / name, _encode(frame, config))
