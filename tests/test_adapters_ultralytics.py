@@ -209,3 +209,48 @@ def ad_conf_restored(record_path) -> bool:
     from labglass_is.bench.records import read_record
 
     return read_record(record_path)["model"]["settings"]["conf"] == 0.001
+
+
+def _other_thread_count() -> int:
+    # a count Ultralytics' own (cores - 1, at most 8) is not, so that a reset would show
+    from ultralytics.utils import NUM_THREADS
+
+    return 2 if NUM_THREADS != 2 else 3
+
+
+def test_predicting_keeps_the_torch_threads_the_run_set(ckpts, frames):
+    wanted = _other_thread_count()
+    torch.set_num_threads(wanted)
+    try:
+        adapter = load_adapter("ultralytics", weights=ckpts["seg"], settings={"imgsz": 64})
+        adapter.predict(frames[:1])
+        assert torch.get_num_threads() == wanted
+    finally:
+        torch.set_num_threads(1)
+
+
+def test_training_runs_on_the_threads_it_was_given(tmp_path):
+    from ultralytics.models.yolo.segment import SegmentationTrainer
+
+    from labglass_is.bench.tiny import make_tiny_split
+    from labglass_is.bench.ultralytics_train import train_ultralytics_seg
+
+    gt, images = make_tiny_split(tmp_path / "split", n_images=2, seed=1)
+    wanted = _other_thread_count()
+    seen: list[int] = []
+    original = SegmentationTrainer._do_train
+
+    def spy(self, *a, **k):  # inside the training loop, after every select_device
+        seen.append(torch.get_num_threads())
+        return original(self, *a, **k)
+
+    SegmentationTrainer._do_train = spy
+    try:
+        res = train_ultralytics_seg(
+            gt, images, tmp_path / "run", epochs=1, imgsz=64, batch=2, threads=wanted
+        )
+    finally:
+        SegmentationTrainer._do_train = original
+        torch.set_num_threads(1)
+    assert res.weights.is_file()
+    assert seen == [wanted]

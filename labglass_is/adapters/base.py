@@ -10,6 +10,7 @@ model-only latency is timed separately from end-to-end latency.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.metadata
 import importlib.util
@@ -264,6 +265,23 @@ def settings_with_defaults(
             )
         merged[key] = value
     return merged
+
+
+def half_precision(
+    settings: Mapping[str, Any], *, source: str
+) -> contextlib.AbstractContextManager[Any]:
+    """fp16 autocast for inference when ``settings["half"]`` is set: it needs a CUDA device,
+    so on the CPU it is refused rather than quietly timed in fp32."""
+    if not settings.get("half"):
+        return contextlib.nullcontext()
+    device = str(settings.get("device", "cpu"))
+    if not device.startswith("cuda"):
+        raise LabglassError(
+            f"setting half=true needs a CUDA device, not device={device!r}", path=source
+        )
+    import torch
+
+    return torch.autocast("cuda", dtype=torch.float16)
 
 
 def default_tax(taxonomy: Taxonomy | None) -> Taxonomy:

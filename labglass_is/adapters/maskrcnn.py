@@ -28,6 +28,7 @@ from .base import (
     check_module,
     check_settings,
     default_tax,
+    half_precision,
     package_version,
     predictions_from_arrays,
     require_file,
@@ -41,6 +42,7 @@ from .profiling import count_params
 INSTALL = 'pip install "torchvision==0.29.1"  (the build that pairs with torch 2.14.1)'
 DEFAULTS: dict[str, Any] = {
     "device": "cpu",
+    "half": False,  # fp16 autocast (CUDA only)
     "score_thr": 0.05,
     "mask_thr": 0.5,
     "image_size": None,  # longer side; None = the size the checkpoint was trained at
@@ -114,6 +116,9 @@ class TorchvisionMaskRCNNAdapter:
         import torch
 
         self._torch = torch
+        src = str(config_path or "")
+        self._half = lambda: half_precision(self.settings, source=src)
+        self._half()  # half on the CPU is refused here, before the weights are read
         self.weights = require_file(weights, "Mask R-CNN weights", config=config_path)
         ckpt = _read(self.weights)
         self.classes = [str(c) for c in ckpt["classes"]]
@@ -152,7 +157,7 @@ class TorchvisionMaskRCNNAdapter:
         out = []
         for img in images:
             h, w = img.shape[:2]
-            with self._torch.inference_mode():
+            with self._torch.inference_mode(), self._half():
                 res = self.model([self._tensor(img)])[0]
             scores = to_numpy(res["scores"])
             if len(scores) == 0:
@@ -171,7 +176,7 @@ class TorchvisionMaskRCNNAdapter:
         batch = [self._tensor(image)]
 
         def run() -> Any:
-            with self._torch.inference_mode():
+            with self._torch.inference_mode(), self._half():
                 return self.model(batch)
 
         return run  # includes torchvision's in-model resize and mask pasting

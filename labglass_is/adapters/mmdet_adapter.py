@@ -28,6 +28,7 @@ from .base import (
     check_module,
     check_settings,
     default_tax,
+    half_precision,
     package_version,
     require_file,
     settings_with_defaults,
@@ -38,6 +39,7 @@ from .profiling import count_params
 
 DEFAULTS: dict[str, Any] = {
     "device": "cpu",
+    "half": False,  # fp16 autocast (CUDA only)
     "score_thr": 0.0,
     "image_size": None,  # longer side when building from a config; None = the config's own
     "max_per_img": None,  # detections kept per image; None = the config's (100)
@@ -64,6 +66,8 @@ class MMDetAdapter:
     ):
         src = str(config_path or "")
         self.settings = settings_with_defaults(settings, DEFAULTS, source=src)
+        self._half = lambda: half_precision(self.settings, source=src)
+        self._half()  # half on the CPU is refused here, before the model is built
         self.weights = require_file(weights, f"{self.model_family} weights", config=config_path)
         tax = default_tax(taxonomy)
         self.model, self.cfg = mm.load_model(
@@ -95,7 +99,8 @@ class MMDetAdapter:
         thr = float(self.settings["score_thr"])
         out = []
         for img in images:
-            res = inference_detector(self.model, img)  # BGR ndarray, as mmdet expects
+            with self._half():
+                res = inference_detector(self.model, img)  # BGR ndarray, as mmdet expects
             pred = from_mmdet(res, img.shape[:2], self.labels, source=str(self.weights))
             out.append(pred.select(pred.scores >= thr))
         return out
@@ -114,7 +119,7 @@ class MMDetAdapter:
         )
 
         def run() -> Any:
-            with torch.no_grad():
+            with torch.no_grad(), self._half():
                 return self.model(batch["inputs"], batch["data_samples"], mode="tensor")
 
         return run

@@ -56,6 +56,18 @@ def ensure_offline() -> None:
     os.environ.setdefault("YOLO_VERBOSE", "False")
 
 
+def keep_torch_threads() -> None:
+    """Make Ultralytics keep the torch thread count this process set.
+
+    Its ``select_device``, called by every trainer and predictor it builds, resets torch to its
+    own ``NUM_THREADS`` (the cores less one, at most 8): one thread on a 2-core machine, so a
+    row declared to train and be timed on 2 threads would run on 1."""
+    import torch
+    from ultralytics.utils import torch_utils
+
+    torch_utils.NUM_THREADS = torch.get_num_threads()
+
+
 def load_yolo(weights: str | Path, *, what: str, config: str | Path | None = None) -> Any:
     """An Ultralytics model from an existing local checkpoint; refuses anything else."""
     require_module("ultralytics", "Ultralytics", INSTALL)
@@ -73,6 +85,7 @@ def construct_model(cls_name: str, path: Path, *, what: str) -> Any:
     ensure_offline()
     import ultralytics
 
+    keep_torch_threads()
     try:
         return getattr(ultralytics, cls_name)(str(path))
     except Exception as exc:  # noqa: BLE001 — a broken file is a user input problem

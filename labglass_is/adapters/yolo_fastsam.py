@@ -52,6 +52,7 @@ DEFAULTS: dict[str, Any] = {
     "fastsam_iou": 0.9,
     "fastsam_max_det": 300,
     "device": "cpu",
+    "half": False,  # fp16 for both networks (Ultralytics: CUDA only)
     "label_map": None,
 }
 
@@ -94,6 +95,7 @@ class YoloFastSAMAdapter:
             "max_det": s["yolo_max_det"],
             "device": s["device"],
             "verbose": False,
+            **({"half": True} if s["half"] else {}),  # recent Ultralytics warns on the key
         }
 
     def _fastsam_kwargs(self) -> dict[str, Any]:
@@ -106,6 +108,7 @@ class YoloFastSAMAdapter:
             "retina_masks": True,
             "device": s["device"],
             "verbose": False,
+            **({"half": True} if s["half"] else {}),  # recent Ultralytics warns on the key
         }
 
     def predict(

@@ -61,14 +61,42 @@ class CampaignBudget:
     threads: int = 2
     seed: int = 0
     val_scenes: int = 10
+    device: str = "cpu"  # "cuda" / "cuda:N": the GPU track (leaderboard/gpu/)
+    half: bool = False  # fp16 inference when scoring (CUDA only)
+
+    def __post_init__(self) -> None:
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise LabglassError(f"campaign device must be cpu or cuda[:N], not {self.device!r}")
+        if self.half and self.device == "cpu":
+            raise LabglassError("half (fp16 inference) needs a CUDA device, not the CPU")
+
+    def key(self) -> dict[str, Any]:
+        """What a row's training and record are matched on. The GPU fields appear only where
+        they differ from the CPU track's defaults: rows trained before the fields existed keep
+        matching and are not retrained."""
+        d = asdict(self)
+        for name in ("device", "half"):
+            if d[name] == CampaignBudget.__dataclass_fields__[name].default:
+                del d[name]
+        return d
 
     def line(self) -> str:
+        if self.device == "cpu":
+            where = f"{self.threads} CPU thread(s)"
+        else:
+            where = f"{self.device} ({self.threads} CPU thread(s) beside it)"
         return (
             f"track {self.track}, {self.minutes:g} min wall-clock of training per model on "
-            f"{self.threads} CPU thread(s) (learning-curve validation not counted), "
+            f"{where} (learning-curve validation not counted), "
             f"imgsz {self.imgsz}, batch {self.batch}, seed {self.seed}, from random "
-            "initialisation; last checkpoint"
+            "initialisation; last checkpoint" + ("; fp16 inference" if self.half else "")
         )
+
+    def score_settings(self) -> dict[str, Any]:
+        """Adapter settings every row is scored with (none on the CPU track)."""
+        if self.device == "cpu":
+            return {}
+        return {"device": self.device, **({"half": True} if self.half else {})}
 
 
 @dataclass(frozen=True)
@@ -224,7 +252,7 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         imgsz=b.imgsz,
         optimizer="adam",
         seed=b.seed,
-        device="cpu",
+        device=b.device,
         threads=b.threads,
         progress=False,
     )
@@ -292,6 +320,7 @@ def _train_ultra(
         threads=b.threads,
         time_hours=b.minutes / 60,
         single_cls=single_cls,
+        device=b.device,
     )
     curve = read_curve(run / "train" / "results.csv")
     return {
@@ -322,6 +351,7 @@ def _train_framework(row: CampaignRow, b: CampaignBudget, data: CampaignData, ru
         batch_size=b.batch,
         seed=b.seed,
         threads=b.threads,
+        device=b.device,
     )
     return {
         "weights": str(res.weights),
@@ -391,6 +421,11 @@ def run_campaign(
     chosen = [r for r in ROWS if r.name in wanted]
     if any(r.kind == "yolo-fastsam" for r in chosen) and "yolo11n-seg" not in wanted:
         chosen.insert(0, next(r for r in ROWS if r.name == "yolo11n-seg"))  # its detector
+    if b.device != "cpu":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise LabglassError(f"device {b.device!r} asked for, but torch sees no CUDA device")
     data = prepare_data(work, b, progress=progress)
     score = score or run_benchmark
     card = data.track.card
@@ -444,7 +479,7 @@ def _run_one(
     from .runner import BenchRun
 
     # as it reads back from JSON (tuples become lists), so that a rerun can match it
-    key = json.loads(json.dumps({"budget": asdict(b), "row": asdict(row)}))
+    key = json.loads(json.dumps({"budget": b.key(), "row": asdict(row)}))
     trained = _trained_matches(run / TRAINED_FILE, key)
     retrained = trained is None
     if trained is None:
@@ -462,7 +497,7 @@ def _run_one(
         write_json(run / TRAINED_FILE, trained)
     training = {
         "budget": b.line(),
-        "campaign": asdict(b),
+        "campaign": b.key(),
         **{k: v for k, v in trained.items() if k not in ("key", "settings")},
     }
     rescored = retrained or not _record_matches(out, training)
@@ -475,7 +510,7 @@ def _run_one(
                 out=out,
                 adapter=row.adapter,
                 weights=Path(trained["weights"]),
-                settings=dict(trained.get("settings") or {}),
+                settings={**(trained.get("settings") or {}), **b.score_settings()},
                 name=name,
                 threads=b.threads,
                 copy_gt_to=leaderboard / "data" / f"track_{b.track}_test.json.gz",

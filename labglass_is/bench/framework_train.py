@@ -81,8 +81,10 @@ def train_framework(
     batch_size: int = 2,
     seed: int = 0,
     threads: int = 1,
+    device: str = "cpu",
 ) -> FrameworkTrainResult:
-    """Train ``adapter``'s framework model; the checkpoint is ``out_dir/<adapter>.pth``."""
+    """Train ``adapter``'s framework model on ``device``; the checkpoint is
+    ``out_dir/<adapter>.pth``."""
     if adapter not in FRAMEWORK_ADAPTERS:
         raise LabglassError(
             f"no framework training for adapter {adapter!r}; known: {', '.join(FRAMEWORK_ADAPTERS)}"
@@ -96,12 +98,14 @@ def train_framework(
 
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
+    _check_device(device, mmengine=adapter != "maskrcnn")
     common = dict(
         image_size=image_size,
         max_iters=max_iters,
         time_budget_s=time_budget_s,
         batch_size=batch_size,
         seed=seed,
+        device=device,
     )
     if adapter == "maskrcnn":
         return _train_maskrcnn(train_json, images, out_dir, **common)
@@ -110,12 +114,34 @@ def train_framework(
     )
 
 
+def _check_device(device: str, *, mmengine: bool) -> None:
+    import torch
+
+    if device != "cpu" and not device.startswith("cuda"):
+        raise LabglassError(f"training device must be cpu or cuda[:N], not {device!r}")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise LabglassError(f"training device {device!r} asked for, but torch sees no CUDA device")
+    # mmengine's Runner puts the model on whatever get_device() finds and takes no device
+    # argument: a CPU row trained where a GPU is visible would quietly be a GPU row
+    if mmengine and device == "cpu" and torch.cuda.is_available():
+        raise LabglassError(
+            "an MMDetection row for the CPU track was asked for on a machine with a CUDA "
+            "device, which mmengine would use anyway; run it with CUDA_VISIBLE_DEVICES="
+        )
+    if mmengine and device not in ("cpu", "cuda", "cuda:0"):
+        raise LabglassError(
+            f"mmengine's Runner trains on the first visible CUDA device, not {device!r}; "
+            "choose it with CUDA_VISIBLE_DEVICES and ask for cuda"
+        )
+
+
 def _budget_line(what: str, n: int, seconds: float, a: dict[str, Any]) -> str:
     cap = "" if a.get("time_budget_s") is None else f", wall-clock cap {a['time_budget_s']:g} s"
+    on = "" if a.get("device", "cpu") == "cpu" else f", on {a['device']}"
     return (
         f"{what} from random init, {n} iterations (max {a['max_iters']}{cap}), "
         f"{seconds:.0f} s, batch {a['batch_size']}, image side {a['image_size']}, "
-        f"seed {a['seed']}; last checkpoint"
+        f"seed {a['seed']}{on}; last checkpoint"
     )
 
 
@@ -326,7 +352,8 @@ def _train_maskrcnn(
 
     classes = split_classes(train_json)
     items = _coco_targets(train_json, images, classes)
-    model = build_maskrcnn(len(classes), a["image_size"])
+    device = a["device"]
+    model = build_maskrcnn(len(classes), a["image_size"]).to(device)
     model.train()
     lr = 0.02 * a["batch_size"] / 16
     params = [p for p in model.parameters() if p.requires_grad]
@@ -346,7 +373,10 @@ def _train_maskrcnn(
             if not order:
                 order = list(rng.permutation(len(items)))
             batch.append(_load_sample(items[order.pop()], rng))
-        losses = model([b[0] for b in batch], [b[1] for b in batch])
+        losses = model(
+            [b[0].to(device) for b in batch],
+            [{k: v.to(device) for k, v in b[1].items()} for b in batch],
+        )
         loss = sum(losses.values())
         if not torch.isfinite(loss):
             raise LabglassError(f"Mask R-CNN loss is not finite at iteration {it}: {losses}")

@@ -494,8 +494,9 @@ def run_benchmark(run: BenchRun, *, adapter: Adapter | None = None) -> dict[str,
     elif is_precomputed:
         timing["note"] = "precomputed predictions: latency not measurable here"
     meta = adapter.metadata().to_dict()
-    device = str(meta.get("settings", {}).get("device", "cpu"))
-    env = environment_record(device=device)
+    used = meta.get("settings", {})
+    device = str(used.get("device", "cpu"))
+    env = environment_record(device=device, dtype="float16" if used.get("half") else "float32")
     gt_store = Path(run.gt)
     if run.copy_gt_to is not None:
         gt_store = Path(run.copy_gt_to)
