@@ -211,3 +211,31 @@ def test_training_line_reads_every_kind_of_trainer():
     mm = {"stop_reason": "budget", "iterations": 120, "elapsed_s": 3600.0}
     assert training_line(mm) == "stopped: budget; 120 iterations; 3600 s training"
     assert training_line(None) == "" and training_line({"epochs_completed": 3}) == ""
+
+
+def test_a_trainer_that_leaves_the_cores_idle_is_named(tmp_path, monkeypatch):
+    import time
+    from types import SimpleNamespace
+
+    from labglass_is.bench import campaign as camp
+
+    weights = tmp_path / "w.pt"
+    weights.write_bytes(b"x")
+
+    def idle_trainer(*_a, **_k):  # a second of wall clock and next to no CPU
+        time.sleep(1.0)
+        return {"weights": str(weights)}
+
+    monkeypatch.setattr(camp, "_train_row", idle_trainer)
+    data = SimpleNamespace(n_train=1, test=tmp_path / "t.json", images=tmp_path)
+    logged: list[str] = []
+    two = dataclasses.replace(TINY, threads=2)
+    camp._run_one(ROWS[0], two, data, tmp_path / "run", tmp_path / "rec.json", "r", {},
+                  leaderboard=tmp_path, data_name="d", score=lambda run: None, progress=False,
+                  log=logged.append)  # fmt: skip
+    warnings = [line for line in logged if "warning" in line]
+    assert len(warnings) == 1 and "of the 2 its budget declares" in warnings[0]
+    trained = json.loads((tmp_path / "run" / "trained.json").read_text())
+    assert trained["core_s"] < 0.5 * trained["wall_s"]
+    row = throughput_table([{"name": "r", "training": trained}]).splitlines()[2].split("|")
+    assert float(row[5]) < 0.5  # the cores-busy column shows it

@@ -494,6 +494,12 @@ def _run_one(
         trained["wall_s"] = round(time.perf_counter() - t0, 1)
         # this process and its finished children (data-loader workers): core-seconds
         trained["core_s"] = round(_cpu_seconds() - cpu0, 1)
+        cores = trained["core_s"] / max(trained["wall_s"], 1e-9)
+        if b.device == "cpu" and cores < 0.75 * b.threads:
+            log(
+                f"campaign: warning: {name} kept {cores:.2f} cores busy of the {b.threads} its "
+                "budget declares: its trainer did not use the threads it was given"
+            )
         write_json(run / TRAINED_FILE, trained)
     training = {
         "budget": b.line(),
@@ -612,8 +618,8 @@ def images_seen(trained: dict[str, Any], n_train: int, batch: int) -> int | None
 def throughput_table(records: Sequence[dict[str, Any]]) -> str:
     """Per row: training images/s, core-seconds of training, end-to-end latency (markdown)."""
     lines = [
-        "| row | train images/s | core-s (training) | wall s | e2e ms (median) |",
-        "|---|---|---|---|---|",
+        "| row | train images/s | core-s (training) | wall s | cores busy | e2e ms (median) |",
+        "|---|---|---|---|---|---|",
     ]
     for rec in records:
         t = rec.get("training") or {}
@@ -623,9 +629,10 @@ def throughput_table(records: Sequence[dict[str, Any]]) -> str:
         ips = f"{n / wall:.2f}" if n and wall else "-"
         e2e = ((rec.get("timing") or {}).get("end_to_end_ms") or {}).get("median")
         core = t.get("core_s")
+        busy = f"{core / wall:.2f}" if core is not None and wall else "-"
         lines.append(
             f"| {rec['name']} | {ips} | {'-' if core is None else core} | "
-            f"{'-' if wall is None else wall} | {'-' if e2e is None else f'{e2e:.1f}'} |"
+            f"{'-' if wall is None else wall} | {busy} | {'-' if e2e is None else f'{e2e:.1f}'} |"
         )
     return "\n".join(lines)
 
