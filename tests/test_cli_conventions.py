@@ -70,6 +70,16 @@ def test_every_command_describes_itself(name, parser):
     assert parser.description, f"labglass {name} has no description"
 
 
+@pytest.mark.parametrize("name, parser", LEAVES, ids=[n for n, _ in LEAVES])
+def test_no_flag_states_its_default_twice(name, parser):
+    doubled = [
+        a.option_strings or a.dest
+        for a in parser._actions
+        if a.help and a.help.count("(default:") > 1
+    ]
+    assert not doubled, f"labglass {name}: {doubled}"
+
+
 def test_frames_flags_come_from_the_settings():
     parser = dict(LEAVES)["frames"]
     ns = parser.parse_args(["v.mp4", "--out", "o"])

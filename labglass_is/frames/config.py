@@ -64,7 +64,7 @@ class FrameFilterConfig:
     # options from this class and a new setting cannot be forgotten there.
     stride: int = _setting(1, "--stride", "decoding", "consider every Nth frame")
     start_s: float = _setting(0.0, "--start", "decoding", "start time, s")
-    end_s: float | None = _setting(None, "--end", "decoding", "end time, s (default: the end)")
+    end_s: float | None = _setting(None, "--end", "decoding", "end time, s")
     min_interval_s: float = _setting(
         0.2, "--min-interval", "filters", "seconds between kept frames of a video"
     )
