@@ -20,8 +20,7 @@ from labglass_is.errors import LabglassError
 ROOT = Path(__file__).resolve().parents[1]
 BOARD = ROOT / "leaderboard" / "track_v1"
 NO_CUDA = pytest.mark.skipif(
-    importlib.util.find_spec("torch") is not None
-    and __import__("torch").cuda.is_available(),
+    importlib.util.find_spec("torch") is not None and __import__("torch").cuda.is_available(),
     reason="checks the refusal on a machine without CUDA",
 )
 
@@ -128,9 +127,7 @@ def test_ultralytics_results_read_without_polars_as_polars_reads_them(tmp_path):
     trainer = SimpleNamespace(csv=csv_path)
     _results_without_polars(trainer)
     ours = trainer.read_results_csv()
-    theirs = pl.read_csv(csv_path.read_bytes(), infer_schema_length=None).to_dict(
-        as_series=False
-    )
+    theirs = pl.read_csv(csv_path.read_bytes(), infer_schema_length=None).to_dict(as_series=False)
     assert ours == theirs
     csv_path.unlink()
     assert trainer.read_results_csv() == {}  # as Ultralytics' own: a missing file is no error
