@@ -131,3 +131,28 @@ def test_ultralytics_results_read_without_polars_as_polars_reads_them(tmp_path):
     assert ours == theirs
     csv_path.unlink()
     assert trainer.read_results_csv() == {}  # as Ultralytics' own: a missing file is no error
+
+
+def test_every_row_adapter_takes_the_gpu_track_settings():
+    from labglass_is.adapters import (
+        edge_yolo,
+        maskrcnn,
+        mmdet_adapter,
+        ultralytics_seg,
+        yolo_fastsam,
+    )
+    from labglass_is.bench.campaign import ROWS
+
+    defaults = {
+        "edge-yolo": edge_yolo.DEFAULTS,
+        "ultralytics": ultralytics_seg.DEFAULTS,
+        "yolo-fastsam": yolo_fastsam.DEFAULTS,
+        "solo": mmdet_adapter.DEFAULTS,  # the MMDetection adapters share these
+        "yolact": mmdet_adapter.DEFAULTS,
+        "pointrend": mmdet_adapter.DEFAULTS,
+        "maskrcnn": maskrcnn.DEFAULTS,
+    }
+    assert {r.adapter for r in ROWS} <= set(defaults)
+    wanted = dataclasses.replace(CampaignBudget(), device="cuda", half=True).score_settings()
+    for name, d in defaults.items():
+        assert set(wanted) <= set(d), name
