@@ -159,3 +159,44 @@ def test_a_seek_that_lands_elsewhere_falls_back_to_grabbing(tmp_path: Path) -> N
     assert video_mod._write_by_seeking(video, {e.frame_index: target}, cfg, wrong) is None
     assert video_mod.write_frames_again(video, {e.frame_index: target}, cfg, wrong) == []
     assert target.read_bytes() == want
+
+
+@pytest.mark.parametrize("budget", [2_000_000, 6_000_000])
+def test_overflow_passes_in_the_background_change_nothing(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, budget: int
+) -> None:
+    path, plain = static
+    threads: list[str] = []
+    real = video_mod.duplicate_pass
+
+    def spy(*args, **kwargs):
+        import threading
+
+        threads.append(threading.current_thread().name)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", budget)  # 13 and 40 frames of 256x192
+    monkeypatch.setattr(video_mod, "duplicate_pass", spy)
+    out = tmp_path / "bg"
+    extract_frames([path], out, CFG, progress=False)
+    assert any(name.startswith("overflow-pass") for name in threads)  # it did overflow
+    assert not threads[-1].startswith("overflow-pass")  # the video's own pass decides
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)
+
+
+def test_an_error_in_a_background_overflow_pass_is_raised(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path, _ = static
+    real = video_mod.duplicate_pass
+
+    def broken(*args, **kwargs):
+        if len(args) > 5 and args[5] is not None:  # an overflow pass (it names its subset)
+            raise RuntimeError("the overflow pass broke")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 2_000_000)
+    monkeypatch.setattr(video_mod, "duplicate_pass", broken)
+    with pytest.raises(RuntimeError, match="the overflow pass broke"):
+        extract_frames([path], tmp_path / "broken", CFG, progress=False)

@@ -155,6 +155,23 @@ def _encode(frame: np.ndarray, config: FrameFilterConfig) -> bytes:
     return buf.tobytes()
 
 
+def _write_frames(items: list[tuple[Path, np.ndarray]], config: FrameFilterConfig) -> None:
+    """Encode and write ``(path, frame)`` in order. Encoding releases the GIL, so it runs on
+    as many threads as OpenCV may use: the cores in process, one in a pool worker (whose
+    processes are the parallelism); the files are written in order on this thread."""
+    workers = min(len(items), max(1, cv2.getNumThreads()))
+    if workers <= 1:
+        for path, frame in items:
+            write_bytes(path, _encode(frame, config))
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="encode") as pool:
+        encoded = pool.map(lambda f: _encode(f, config), (frame for _, frame in items))
+        for (path, _), data in zip(items, encoded):
+            write_bytes(path, data)
+
+
 class _Timestamps:
     """Monotonic timestamps: the container's, else ``index / fps`` when it has none or runs back."""
 
@@ -276,13 +293,14 @@ class _FrameSource:
 
     ``skip`` names the stage that rejects a frame before it is converted (range, stride,
     minimum interval), as the filters would; otherwise the frame is retrieved and its grey
-    analysis image made. With ``ahead``, grabbing, converting and the analysis image run on a
-    thread of their own, up to ``_AHEAD`` frames ahead of the filters, which take the rest of
-    the time (OpenCV releases the GIL in all of it; the analysis image goes to this thread
-    because it balances the two: on 768x576 footage it costs about as much as converting).
-    The minimum-interval check then reads a ``last_kept_t`` that may lag behind the filters'
-    own; a lagging value is older, so the thread skips no frame the filters would convert (it
-    may convert a few they then skip, which the caller checks again).
+    analysis image made. With ``ahead``, grabbing and converting run on a thread of their own,
+    up to ``_AHEAD`` frames ahead of the filters, and each frame's analysis image on a third
+    (OpenCV releases the GIL in all of it). On a 10-minute 768x576 video the analysis image
+    (an area resize at a factor of 2.4) took 7.0 of the reader's 10.2 CPU-seconds, and the
+    filters waited 11.6 s for frames; on the third thread it runs while the reader grabs and
+    converts the next frame. The minimum-interval check then reads a ``last_kept_t`` that may
+    lag behind the filters' own; a lagging value is older, so the thread skips no frame the
+    filters would convert (it may convert a few they then skip, which the caller checks again).
     """
 
     def __init__(
@@ -294,6 +312,7 @@ class _FrameSource:
         self._ahead = ahead
         self._queue: Any = None
         self._thread: Any = None
+        self._pool: Any = None
 
     def _frames(self) -> Any:
         cfg, index = self.config, -1
@@ -314,8 +333,14 @@ class _FrameSource:
                 continue
             ok, frame = self.cap.retrieve()
             good = bool(ok) and frame is not None
-            gray = analysis.grey_analysis_image(frame, cfg.analysis_width) if good else None
+            gray = self._grey(frame) if good else None
             yield index, t, None, good, frame, gray
+
+    def _grey(self, frame: np.ndarray) -> Any:
+        """The analysis image, or with ``ahead`` a future of it (resolved by ``__iter__``)."""
+        if self._pool is None:
+            return analysis.grey_analysis_image(frame, self.config.analysis_width)
+        return self._pool.submit(analysis.grey_analysis_image, frame, self.config.analysis_width)
 
     def _run(self) -> None:
         try:
@@ -331,7 +356,9 @@ class _FrameSource:
             return
         import queue
         import threading
+        from concurrent.futures import Future, ThreadPoolExecutor
 
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="analysis-image")
         self._queue = queue.Queue(maxsize=_AHEAD)
         self._thread = threading.Thread(target=self._run, name="decode-ahead", daemon=True)
         self._thread.start()
@@ -341,6 +368,8 @@ class _FrameSource:
                 return
             if isinstance(item, BaseException):
                 raise item
+            if isinstance(item[5], Future):
+                item = (*item[:5], item[5].result())
             yield item
 
     def close(self) -> None:
@@ -354,6 +383,8 @@ class _FrameSource:
                 except Exception:
                     pass
             self._thread.join()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _decode_and_filter(
@@ -390,7 +421,7 @@ def _decode_and_filter(
     held_bytes = 0
     known: dict[tuple[int, int], float | None] = {}  # this video's SSIMs, computed once
     cache = DedupCache()  # and its thumbnails' statistics, from one pass to the next
-    window = _HeldWindow()
+    overflow = _Overflow(config, known, cache, hold_bytes)
 
     def drop(reason: str) -> None:
         drops[reason] += 1
@@ -482,15 +513,13 @@ def _decode_and_filter(
             if thumbs and thumb.shape != thumbs[0].shape:
                 thumb = cv2.resize(thumb, thumbs[0].shape[::-1], interpolation=cv2.INTER_AREA)
             thumbs.append(thumb)
-            if held_bytes > hold_bytes:
-                held_bytes = _release_held(
-                    held, candidates, thumbs, images_dir, config, known, cache, hold_bytes, window
-                )
+            held_bytes = overflow.step(held, held_bytes, candidates, thumbs, images_dir)
             since_kept.clear()
             last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
             frames.last_kept_t = t
     finally:
         frames.close()
+        overflow.close()  # the pass at the end reads and extends what an overflow pass uses
     if progress is not None and pending:
         progress(pending)
 
@@ -541,46 +570,91 @@ def duplicate_pass(
     )
 
 
-@dataclass
-class _HeldWindow:
-    """What the last overflow decided: the candidates it kept and how many there were then."""
+class _Overflow:
+    """What happens to the held frames past the memory budget, on a thread of its own.
 
-    kept: list[int] = field(default_factory=list)
-    seen: int = 0
+    From three quarters of ``hold_bytes`` a near-duplicate pass runs in the background over the
+    candidates the last such pass kept plus those added since (not over all of them again: a
+    long still video overflowed eight times, and each full pass cost as much as the first).
+    When it is done, the held frames it dropped are forgotten and the oldest others written
+    until half the budget is held. Should the held frames reach the budget while it runs, the
+    filters wait for it. On a 10-minute 768x576 still video these passes took 4.7 s, during
+    which the filters, and so the decoding, stood still.
 
+    The pass only chooses what stays in memory: the pass over every candidate at the end
+    decides, a frame forgotten here that it keeps is decoded again by the driver
+    (:func:`write_frames_again`), one written here that it drops is parked. Which frames an
+    overflow pass sees depends on when it starts, so what is forgotten or written early may
+    vary from run to run; what the video's result holds does not."""
 
-def _release_held(
-    held: deque[tuple[int, str, np.ndarray]],
-    candidates: list[Candidate],
-    thumbs: list[np.ndarray],
-    images_dir: Path,
-    config: FrameFilterConfig,
-    known: dict[tuple[int, int], float | None],
-    cache: DedupCache,
-    hold_bytes: int,
-    window: _HeldWindow,
-) -> int:
-    """Over the memory budget: forget the held frames that a pass drops, then write the oldest
-    until the rest fits. Returns the bytes still held.
+    def __init__(
+        self,
+        config: FrameFilterConfig,
+        known: dict[tuple[int, int], float | None],
+        cache: DedupCache,
+        hold_bytes: int,
+    ) -> None:
+        self.config, self.known, self.cache, self.hold_bytes = config, known, cache, hold_bytes
+        self.kept: list[int] = []  # what the last pass kept ...
+        self.seen = 0  # ... out of the first ``seen`` candidates
+        self._pool: Any = None
+        self._future: Any = None
+        self._subset: list[int] = []
 
-    The pass runs over the candidates the last overflow kept plus those added since, not over
-    all of them again: a long still video overflowed eight times, and each full pass cost as
-    much as the first. It only chooses what to keep in memory; the pass over every candidate
-    at the end decides, and a frame forgotten here that it keeps is decoded again by the
-    driver (:func:`write_frames_again`), one written here that it drops is parked."""
-    subset = window.kept + list(range(window.seen, len(candidates)))
-    keep = duplicate_pass(candidates, thumbs, config, known, cache, subset).keep
-    window.kept = [k for k in subset if keep[k]]
-    window.seen = len(candidates)
-    kept = [h for h in held if keep[h[0]]]
-    held.clear()
-    held.extend(kept)
-    total = sum(f.nbytes for _, _, f in held)
-    while held and total > hold_bytes // 2:
-        _, name, frame = held.popleft()
-        total -= frame.nbytes
-        write_bytes(images_dir / name, _encode(frame, config))
-    return total
+    def step(
+        self,
+        held: deque[tuple[int, str, np.ndarray]],
+        held_bytes: int,
+        candidates: list[Candidate],
+        thumbs: list[np.ndarray],
+        images_dir: Path,
+    ) -> int:
+        """Called after each new candidate; returns the bytes still held."""
+        if self._future is not None and (self._future.done() or held_bytes > self.hold_bytes):
+            held_bytes = self._release(held, images_dir)
+        if self._future is None and held_bytes > self.hold_bytes * 3 // 4:
+            self._start(candidates, thumbs)
+            if held_bytes > self.hold_bytes:  # a budget of a frame or two: nothing to overlap
+                held_bytes = self._release(held, images_dir)
+        return held_bytes
+
+    def _start(self, candidates: list[Candidate], thumbs: list[np.ndarray]) -> None:
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="overflow-pass")
+        n = len(candidates)
+        self._subset = self.kept + list(range(self.seen, n))
+        self.seen = n
+        # snapshots: the filters append to both lists while the pass runs
+        self._future = self._pool.submit(
+            duplicate_pass, candidates[:n], thumbs[:n], self.config, self.known, self.cache,
+            self._subset,
+        )  # fmt: skip
+
+    def _release(self, held: deque[tuple[int, str, np.ndarray]], images_dir: Path) -> int:
+        keep = self._future.result()
+        self._future = None
+        self.kept = [k for k in self._subset if keep.keep[k]]
+        dropped = {k for k in self._subset if not keep.keep[k]}
+        stay = [h for h in held if h[0] not in dropped]
+        held.clear()
+        held.extend(stay)
+        total = sum(f.nbytes for _, _, f in held)
+        while held and total > self.hold_bytes // 2:
+            _, name, frame = held.popleft()
+            total -= frame.nbytes
+            write_bytes(images_dir / name, _encode(frame, self.config))
+        return total
+
+    def close(self) -> None:
+        """Wait for a pass still running (its result is not needed any more) and end the
+        thread."""
+        if self._future is not None:
+            self._future.exception()  # waits; an error of a pass not applied changes nothing
+            self._future = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 def _write_held(
@@ -600,9 +674,7 @@ def _write_held(
     if not candidates:
         return None
     decision = duplicate_pass(candidates, thumbs, config, known, cache)
-    for pos, name, frame in held:
-        if decision.keep[pos]:
-            write_bytes(images_dir / name, _encode(frame, config))
+    _write_frames([(images_dir / n, f) for pos, n, f in held if decision.keep[pos]], config)
     return decision
 
 
