@@ -41,7 +41,7 @@ def test_a_row_is_trained_under_the_budget_and_scored_with_its_curve(campaign):
     assert res.retrained and res.rescored
     rec = json.loads(res.record.read_text())
     t = rec["training"]
-    assert t["campaign"] == dataclasses.asdict(TINY)
+    assert t["campaign"] == TINY.key()  # the CPU track's key: no GPU fields
     assert "0.08 min wall-clock of training per model on 1 CPU thread" in t["budget"]
     assert "validation not counted" in t["budget"] and t["val_s"] is not None
     assert t["stop_reason"] in ("budget", "completed") and t["epochs_planned"] >= 1

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from PIL import Image as PILImage
 
@@ -379,6 +379,8 @@ CVAT_FIELDS = [
 
 @FUZZ
 @given(changes=st.lists(st.tuples(st.sampled_from(CVAT_FIELDS), CVAT_VALUES), max_size=4))
+# found by this test in CI: int(1e308) + int(1e308) is exact, then overflows a float
+@example(changes=[(("mask", "left"), "1e308"), (("mask", "width"), "1e308")])
 def test_cvat_attribute_mutations(workdir: Path, changes: list) -> None:
     import re
 

@@ -174,11 +174,15 @@ def _geometry(
         check_vertices(corners, w, h, path, rec)
         return _ellipse(cx, cy, rx, ry, _rotation(el, path, rec)), "poly"
     # mask
-    left, top = int(_f(el, "left", path, rec)), int(_f(el, "top", path, rec))
-    bw, bh = int(_f(el, "width", path, rec)), int(_f(el, "height", path, rec))
+    box = [_f(el, k, path, rec) for k in ("left", "top", "width", "height")]
+    # the runs are expanded over the box: it must be of this image, and of an image's size;
+    # checked as floats first, since int() of 1e308 is exact and then overflows a float
+    check_vertices(
+        np.array([[box[0], box[1]], [box[0] + box[2], box[1] + box[3]]]), w, h, path, rec
+    )
+    left, top, bw, bh = (int(v) for v in box)
     if bw <= 0 or bh <= 0:
         raise LabglassError(f"mask box {bw}x{bh} is empty or negative", path=path, record=rec)
-    # the runs are expanded over the box: it must be of this image, and of an image's size
     check_vertices(np.array([[left, top], [left + bw, top + bh]], float), w, h, path, rec)
     check_dims(bw, bh, path, rec)
     try:
