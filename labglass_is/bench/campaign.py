@@ -65,8 +65,9 @@ class CampaignBudget:
     half: bool = False  # fp16 inference when scoring (CUDA only)
 
     def __post_init__(self) -> None:
-        if self.device != "cpu" and not self.device.startswith("cuda"):
-            raise LabglassError(f"campaign device must be cpu or cuda[:N], not {self.device!r}")
+        from .framework_train import check_device
+
+        check_device(self.device, present=False)  # a budget is also written where no GPU is
         if self.half and self.device == "cpu":
             raise LabglassError("half (fp16 inference) needs a CUDA device, not the CPU")
 
@@ -421,11 +422,9 @@ def run_campaign(
     chosen = [r for r in ROWS if r.name in wanted]
     if any(r.kind == "yolo-fastsam" for r in chosen) and "yolo11n-seg" not in wanted:
         chosen.insert(0, next(r for r in ROWS if r.name == "yolo11n-seg"))  # its detector
-    if b.device != "cpu":
-        import torch
+    from .framework_train import check_device
 
-        if not torch.cuda.is_available():
-            raise LabglassError(f"device {b.device!r} asked for, but torch sees no CUDA device")
+    check_device(b.device)
     data = prepare_data(work, b, progress=progress)
     score = score or run_benchmark
     card = data.track.card

@@ -114,13 +114,24 @@ def train_framework(
     )
 
 
+def check_device(device: str, *, present: bool = True) -> None:
+    """``device`` is ``cpu`` or ``cuda[:N]`` and, with ``present``, torch can see a CUDA device
+    for it; otherwise a one-line error. The campaign and every trainer check through this."""
+    import re
+
+    if device != "cpu" and not re.fullmatch(r"cuda(:\d+)?", device):
+        raise LabglassError(f"device must be cpu or cuda[:N], not {device!r}")
+    if present and device != "cpu":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise LabglassError(f"device {device!r} asked for, but torch sees no CUDA device")
+
+
 def _check_device(device: str, *, mmengine: bool) -> None:
     import torch
 
-    if device != "cpu" and not device.startswith("cuda"):
-        raise LabglassError(f"training device must be cpu or cuda[:N], not {device!r}")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise LabglassError(f"training device {device!r} asked for, but torch sees no CUDA device")
+    check_device(device)
     # mmengine's Runner puts the model on whatever get_device() finds and takes no device
     # argument: a CPU row trained where a GPU is visible would quietly be a GPU row
     if mmengine and device == "cpu" and torch.cuda.is_available():

@@ -38,7 +38,10 @@ rc=${PIPESTATUS[0]}
 echo "campaign: exit $rc after $(( $(date +%s) - start )) s" | tee -a "$OUT/campaign.log"
 if [ -f "$board/README.md" ]; then
   python3 -m labglass_is leaderboard verify "$board" 2>&1 | tee "$OUT/verify.log"
+  verified=${PIPESTATUS[0]}
   python3 benchmarks/bench_rows.py "$board" 2>&1 | tee "$OUT/rows.md"
   tar czf "$OUT/board.tar.gz" "$board"
+  # a board whose numbers do not reproduce is no result, whatever the campaign said
+  [ "$verified" -eq 0 ] || { echo "gpu/run.sh: error: $board does not verify" >&2; exit 1; }
 fi
 exit "$rc"
