@@ -9,8 +9,9 @@ its learning curve. docs/benchmark_track.md ("The campaign") states the rules in
 How each trainer meets a wall-clock budget without a truncated schedule:
 
 * the project's edge-aware model (``edge-yolo``): a calibration run of a few optimiser steps
-  measures seconds per step, the epochs that fit the budget are set from it (so the linear
-  learning-rate schedule runs to its end), and the budget is also a hard cap (``max_minutes``);
+  measures seconds per step and sets the first plan of epochs; after every epoch the trainer
+  re-plans them from the pace measured so far (``fit_epochs``), so the linear learning-rate
+  schedule runs to its end with the budget, and the budget is also a hard cap (``max_minutes``);
   the campaign's validation split (the last ``val_scenes`` training scenes, never the test
   split) gives its learning curve every ``VAL_EVERY`` epochs, outside the budget
   (``budget_counts_val=False``: the other trainers validate nothing);
@@ -276,6 +277,10 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         val=str(data.val),
         out=str(run / "train"),
         max_minutes=b.minutes,
+        # the calibration is only the first plan: after each epoch the epochs are re-planned
+        # from the pace measured so far, so a calibration skewed by a busy machine (it once
+        # planned 36 of the 60 minutes) no longer decides the schedule
+        fit_epochs=True,
         # the learning curve is measured on the side: the other trainers validate nothing, and
         # scoring up to 8,000 detections cut into the schedule when it counted
         budget_counts_val=False,
@@ -287,7 +292,8 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         "weights": str(out / "last.pt"),
         "settings": {"imgsz": b.imgsz},
         "stop_reason": summary.get("stop_reason"),
-        "epochs_planned": epochs,
+        "epochs_planned": summary.get("epochs_planned", epochs),
+        "epoch_plans": summary.get("epoch_plans", [epochs]),
         "epochs_completed": summary.get("epochs_completed"),
         "elapsed_s": summary.get("elapsed_s"),
         "val_s": summary.get("val_s"),

@@ -36,6 +36,12 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--edge-label", choices=["reference", "contour"], default="reference")
     p.add_argument("--max-minutes", type=float, default=None, help="stop after this wall time")
+    p.add_argument(
+        "--fit-epochs",
+        action="store_true",
+        help="with --max-minutes: re-plan the epochs after each one so the LR schedule ends "
+        "with the budget (--epochs is the first plan)",
+    )
     p.add_argument("--mosaic", type=float, default=0.0, help="mosaic probability (authors: 1.0)")
     p.add_argument("--scale", type=float, default=0.0, help="random scale +- (authors: 0.5)")
     p.add_argument("--no-ema", action="store_true")
@@ -84,6 +90,7 @@ def _run(args: argparse.Namespace) -> int:
         out=args.out,
         resume=args.resume,
         max_minutes=args.max_minutes,
+        fit_epochs=args.fit_epochs,
         device=args.device,
         workers=args.workers,
         threads=plan.threads,

@@ -35,7 +35,15 @@ from ..io.coco import read_coco
 from ..progress import Progress
 from .checkpoint import read_checkpoint, save_checkpoint, taxonomy_to_dict
 from .data import AugmentConfig, SegDataset, collate, file_sha256
-from .ddp import DistInfo, any_rank, barrier, cleanup_distributed, setup_distributed, shard_indices
+from .ddp import (
+    DistInfo,
+    any_rank,
+    barrier,
+    broadcast_object,
+    cleanup_distributed,
+    setup_distributed,
+    shard_indices,
+)
 from .evaluate import fitness as val_fitness
 from .evaluate import validate
 from .loss import LossWeights, SegLoss
@@ -85,6 +93,10 @@ class TrainConfig:
     # moves by each validation's time, so a budget buys the same training whatever it costs
     budget_counts_val: bool = True
     max_steps: int | None = None  # stop after this many optimiser steps in this session
+    # with max_minutes: after each epoch of a fresh run, set ``epochs`` to those that fit the
+    # budget at the pace measured so far, so the LR schedule ends with the budget (as
+    # Ultralytics' ``time=`` does); ``epochs`` is the first plan only (docs/model.md, "Budgets")
+    fit_epochs: bool = False
     device: str = "cpu"
     workers: int = 0
     amp: bool = True  # CUDA only
@@ -250,6 +262,8 @@ def _check_config(cfg: TrainConfig) -> None:
         )
     if cfg.epochs < 1 or cfg.batch < 1:
         raise LabglassError("epochs and batch must be >= 1")
+    if cfg.fit_epochs and cfg.max_minutes is None:
+        raise LabglassError("fit_epochs needs a time budget (max_minutes)", record="--fit-epochs")
     if cfg.imgsz % 32 or cfg.imgsz < 64:
         raise LabglassError(f"imgsz must be a multiple of 32 and >= 64, got {cfg.imgsz}")
     for p, what in ((cfg.data, "--data"), (cfg.val, "--val")):
@@ -466,6 +480,11 @@ def _train(
     n_val_budget = len(val_ds.images) if val_ds is not None and cfg.budget_counts_val else 0
     clock = _BudgetClock(per_rank, n_val_budget)
     val_total_s = 0.0
+    # a resumed session has a deadline of its own, so only a fresh run re-plans its epochs
+    fit = cfg.fit_epochs and deadline is not None and ckpt is None
+    plans: list[int] = [cfg.epochs]
+    t_loop = time.monotonic()
+    end_s = t_end = val_before = 0.0  # the last epoch end's seconds in the budget
 
     def budget_spent() -> bool:
         # At least one step per session, so a tiny budget still leaves a usable checkpoint.
@@ -544,6 +563,22 @@ def _train(
                 )
         bar.close()
         finished = b_index >= len(batches)
+        if fit and finished and deadline is not None:
+            # before this epoch's end is handled, so an epoch the new plan makes the last one
+            # is validated and saved as the last
+            now = time.monotonic()
+            uncounted = 0.0 if cfg.budget_counts_val else val_total_s
+            # this epoch's end (saves, logs, plots) is still to come: the last one stands in
+            # for it, or the pace is too fast and the plan shrinks epoch after epoch
+            planned = fit_epochs_to_budget(
+                epoch + 1, now - t_loop - uncounted + end_s, deadline - now - end_s
+            )
+            t_end, val_before = now, val_total_s
+            # every rank must run the same schedule: rank 0's clock decides
+            planned = int(broadcast_object(planned, info))
+            if planned != cfg.epochs:
+                cfg = replace(cfg, epochs=planned)
+                plans.append(planned)
         if n_steps_epoch == 0:  # budget ran out before any step of this epoch
             if info.is_main and not last_saved:
                 save_checkpoint(run_dir / "last.pt", payload(epoch, 0))
@@ -618,6 +653,9 @@ def _train(
             sums = {k: 0.0 for k in sums}
             n_steps_epoch = 0
         barrier(info)
+        if fit and finished:
+            end_s = time.monotonic() - t_end
+            end_s -= 0.0 if cfg.budget_counts_val else val_total_s - val_before
         if stopped or not finished:
             stop_reason = "budget"
             break
@@ -636,6 +674,8 @@ def _train(
                 "session_s": round(time.monotonic() - t_start, 2),
                 "budget_s": None if cfg.max_minutes is None else cfg.max_minutes * 60,
                 "budget_counts_val": cfg.budget_counts_val,
+                "epochs_planned": cfg.epochs,
+                "epoch_plans": plans,
                 "val_s": round(val_total_s, 2),
                 "threads": torch.get_num_threads(),
                 "best": str(run_dir / "best.pt"),
@@ -644,6 +684,17 @@ def _train(
         )
     barrier(info)  # other ranks return only once the run directory is complete
     return run_dir
+
+
+def fit_epochs_to_budget(done: int, spent_s: float, left_s: float, margin: float = 0.02) -> int:
+    """Epochs in all for a run that did ``done`` epochs in ``spent_s`` and has ``left_s`` left.
+
+    The mean epoch so far sets the pace; ``margin`` of what is left is kept for the spread
+    between epochs, so the last planned epoch ends before the deadline rather than being cut.
+    """
+    if done < 1 or spent_s <= 0:
+        return max(done, 1)
+    return done + max(0, math.floor((1.0 - margin) * max(left_s, 0.0) / (spent_s / done)))
 
 
 class _BudgetClock:
