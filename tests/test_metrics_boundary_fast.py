@@ -173,3 +173,31 @@ def test_a_window_that_misses_pixels_is_refused() -> None:
 def test_batch_entries_may_be_empty() -> None:
     got = boundary_f_scores_batch([None], (2.0,), (10, 10))
     assert [tuple(s) for s in got[0]] == [(1.0, 1.0, 1.0)]
+
+
+def test_threads_do_not_share_working_memory() -> None:
+    """The atlas keeps its buffers between calls, per thread: two threads never get the same
+    memory, and batches of different sizes scored at once on four threads give each
+    thread's own values."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from labglass_is.metrics.boundary_atlas import _scratch
+
+    got: list[np.ndarray] = []
+    worker = threading.Thread(target=lambda: got.append(_scratch("canvas", 64, "u1")))
+    worker.start()
+    worker.join()
+    mine = _scratch("canvas", 64, "u1")
+    assert not np.shares_memory(mine, got[0])
+    assert np.shares_memory(mine, _scratch("canvas", 32, "u1"))  # reused on one thread
+
+    rng = np.random.default_rng(7)
+    batches = []
+    for n in (1, 5, 17, 40):
+        gts = [rng.random((48, 64)) < rng.uniform(0.1, 0.7) for _ in range(n)]
+        preds = [np.roll(g, int(rng.integers(-2, 3)), axis=1) for g in gts]
+        batches.append([(rle_of(p), rle_of(g)) for p, g in zip(preds, gts)])
+    serial = [pairs_boundary_scores(b, (2.0,)) for b in batches]
+    with ThreadPoolExecutor(4) as pool:
+        assert list(pool.map(lambda b: pairs_boundary_scores(b, (2.0,)), batches)) == serial

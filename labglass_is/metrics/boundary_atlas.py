@@ -49,6 +49,7 @@ Why the canvas gives the per-pair values exactly:
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -64,6 +65,21 @@ WORD = 64
 # (top, bottom, left, right): which sides of a crop are the image's border
 Edges = tuple[bool, bool, bool, bool]
 ALL_EDGES: Edges = (True, True, True, True)
+
+
+# Working memory kept between calls, per thread: a fresh array of a megabyte is fresh pages,
+# and their faults cost more than the arithmetic on them; an evaluation calls this per image.
+_KEPT = threading.local()
+
+
+def _scratch(name: str, size: int, dtype: str) -> np.ndarray:
+    """A flat array of at least ``size`` items of ``dtype``, reused by later calls on this
+    thread (its contents are whatever the last user left)."""
+    have = getattr(_KEPT, name, None)
+    if have is None or have.size < size:
+        have = np.empty(size, dtype)
+        setattr(_KEPT, name, have)
+    return have[:size]
 
 
 class Canvas(NamedTuple):
@@ -153,6 +169,23 @@ class _Words:
             np.left_shift(x[q + 1 :], WORD - b, out=t)
             np.bitwise_or(out[: n - q - 1], t, out=out[: n - q - 1])
 
+    def east(self, x: np.ndarray, s: int, out: np.ndarray) -> None:
+        """``out = x`` moved as in :meth:`east_or` (one pass less than zeroing, then ORing)."""
+        n = self.n
+        q, b = divmod(s, WORD)
+        if q >= n:
+            out.fill(0)
+            return
+        if b == 0:
+            out[: n - q] = x[q:]
+        else:
+            np.right_shift(x[q:], b, out=out[: n - q])
+            if n - q - 1 > 0:
+                t = self.tmp[: n - q - 1]
+                np.left_shift(x[q + 1 :], WORD - b, out=t)
+                np.bitwise_or(out[: n - q - 1], t, out=out[: n - q - 1])
+        out[n - q :] = 0
+
     def west_or(self, x: np.ndarray, s: int, out: np.ndarray) -> None:
         """``out |= x`` moved so that bit ``i`` takes the value of bit ``i - s`` (0 before the
         start)."""
@@ -178,8 +211,7 @@ def _seg2bmap(x: np.ndarray, row_words: int, ops: _Words, h: np.ndarray, b: np.n
     ``v``: from S): if a pixel equals E and S, and S equals SE, all four are equal. The last
     row is gutter and comes out 0."""
     n = ops.n
-    h.fill(0)
-    ops.east_or(x, 1, h)
+    ops.east(x, 1, h)
     np.bitwise_xor(h, x, out=h)
     m = n - row_words
     np.bitwise_xor(x[:m], x[row_words:], out=b[:m])
@@ -329,11 +361,11 @@ def atlas_counts(
     any_border = any(any(e) for e in edges)
     steps = _width_steps(needed)
     groups = layout(shapes, reach)
-    buf = np.empty(max(sum(c.height * c.width for c in g) for g in groups) // WORD, "<u8")
+    buf = _scratch("buf", max(sum(c.height * c.width for c in g) for g in groups) // WORD, "<u8")
     # every working array, allocated once at the largest canvas' size (fresh pages cost more
     # than the arithmetic on them): tmp, h, b, d, hit and one per horizontal dilation
     most = max(c.height * c.width for g in groups for c in g) // WORD
-    pool = np.empty((5 + len(steps), most), "<u8")
+    pool = _scratch("pool", (5 + len(steps)) * most, "<u8").reshape(5 + len(steps), most)
     for group in groups:
         size = sum(c.height * c.width for c in group) // WORD
         fill(buf[:size], group)
@@ -381,13 +413,9 @@ def array_fill(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray]) -> FillFn
     """A ``fill`` for crops given as arrays (bool or 0/1 uint8; views of full-size masks too):
     each canvas is written as bytes, then packed."""
 
-    scratch = np.empty(0, np.uint8)
-
     def fill(words: np.ndarray, group: list[Canvas]) -> None:
-        nonlocal scratch
-        most = max(c.height * c.width for c in group)
-        if scratch.size < most:  # one buffer for every canvas (fresh pages are slow)
-            scratch = np.empty(most, np.uint8)
+        # one buffer for every canvas, kept between calls (fresh pages are slow)
+        scratch = _scratch("canvas", max(c.height * c.width for c in group), "u1")
         for c in group:
             area = c.height * c.width
             canvas = scratch[:area].reshape(c.height, c.width)
