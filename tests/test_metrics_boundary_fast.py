@@ -177,8 +177,9 @@ def test_batch_entries_may_be_empty() -> None:
 
 def test_threads_do_not_share_working_memory() -> None:
     """The atlas keeps its buffers between calls, per thread: two threads never get the same
-    memory, and batches of different sizes scored at once on four threads give each
-    thread's own values."""
+    memory (the check that catches a shared buffer: with one, the concurrent run below still
+    passed three times out of three here, as the GIL rarely interleaves such small batches),
+    and batches of different sizes scored at once on four threads give their serial values."""
     import threading
     from concurrent.futures import ThreadPoolExecutor
 

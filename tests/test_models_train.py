@@ -323,8 +323,7 @@ def test_time_budget_includes_a_slow_validation(toy, tmp_path, monkeypatch):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["stop_reason"] == "budget"
     assert summary["last_row"] is not None
-    # (the budget clock's own tests hold a run to its budget + 5 %; here only the plan matters)
-    assert summary["session_s"] <= budget_s * 1.2, summary
+    assert summary["session_s"] <= budget_s * 1.05, summary
     assert summary["budget_s"] == pytest.approx(budget_s)
 
 
@@ -399,7 +398,7 @@ def test_a_budget_that_leaves_validation_out_buys_the_same_training(toy, tmp_pat
 
 
 def test_fitted_epochs_end_the_schedule_with_the_budget(tmp_path):
-    """fit_epochs (the campaign's edge rows): a first plan of 1,000 epochs, far beyond a
+    """fit_epochs (the campaign's edge rows): a first plan of 1,000 epochs, far beyond an
     8-second budget, is re-planned from the measured pace, so the run ends its linear LR
     schedule inside the budget instead of being cut early in it."""
     data = make_toy_dataset(tmp_path / "toy8", n_images=8, size=(64, 64), seed=3)

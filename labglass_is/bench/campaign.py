@@ -38,6 +38,7 @@ from typing import Any
 from ..atomic import write_json
 from ..errors import LabglassError
 from ..io.coco import read_coco, write_coco
+from .framework_train import check_device
 from .synthetic_data import split_by_scene
 from .track import Track, prepare_track
 
@@ -66,8 +67,6 @@ class CampaignBudget:
     half: bool = False  # fp16 inference when scoring (CUDA only)
 
     def __post_init__(self) -> None:
-        from .framework_train import check_device
-
         check_device(self.device, present=False)  # a budget is also written where no GPU is
         if self.half and self.device == "cpu":
             raise LabglassError("half (fp16 inference) needs a CUDA device, not the CPU")
@@ -292,8 +291,8 @@ def _train_edge(row: CampaignRow, b: CampaignBudget, data: CampaignData, run: Pa
         "weights": str(out / "last.pt"),
         "settings": {"imgsz": b.imgsz},
         "stop_reason": summary.get("stop_reason"),
-        "epochs_planned": summary.get("epochs_planned", epochs),
-        "epoch_plans": summary.get("epoch_plans", [epochs]),
+        "epochs_planned": summary["epochs_planned"],
+        "epoch_plans": summary["epoch_plans"],
         "epochs_completed": summary.get("epochs_completed"),
         "elapsed_s": summary.get("elapsed_s"),
         "val_s": summary.get("val_s"),
@@ -428,8 +427,6 @@ def run_campaign(
     chosen = [r for r in ROWS if r.name in wanted]
     if any(r.kind == "yolo-fastsam" for r in chosen) and "yolo11n-seg" not in wanted:
         chosen.insert(0, next(r for r in ROWS if r.name == "yolo11n-seg"))  # its detector
-    from .framework_train import check_device
-
     check_device(b.device)
     data = prepare_data(work, b, progress=progress)
     score = score or run_benchmark

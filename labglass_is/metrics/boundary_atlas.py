@@ -362,8 +362,8 @@ def atlas_counts(
     steps = _width_steps(needed)
     groups = layout(shapes, reach)
     buf = _scratch("buf", max(sum(c.height * c.width for c in g) for g in groups) // WORD, "<u8")
-    # every working array, allocated once at the largest canvas' size (fresh pages cost more
-    # than the arithmetic on them): tmp, h, b, d, hit and one per horizontal dilation
+    # every working array at the largest canvas' size, kept between calls (_scratch): tmp, h,
+    # b, d, hit and one per horizontal dilation
     most = max(c.height * c.width for g in groups for c in g) // WORD
     pool = _scratch("pool", (5 + len(steps)) * most, "<u8").reshape(5 + len(steps), most)
     for group in groups:

@@ -486,6 +486,10 @@ def _train(
     t_loop = time.monotonic()
     end_s = t_end = val_before = 0.0  # the last epoch end's seconds in the budget
 
+    def uncounted_val() -> float:
+        """Validation seconds so far that the budget does not count."""
+        return 0.0 if cfg.budget_counts_val else val_total_s
+
     def budget_spent() -> bool:
         # At least one step per session, so a tiny budget still leaves a usable checkpoint.
         if session_steps == 0:
@@ -567,13 +571,13 @@ def _train(
             # before this epoch's end is handled, so an epoch the new plan makes the last one
             # is validated and saved as the last
             now = time.monotonic()
-            uncounted = 0.0 if cfg.budget_counts_val else val_total_s
+            uncounted = uncounted_val()
             # this epoch's end (saves, logs, plots) is still to come: the last one stands in
             # for it, or the pace is too fast and the plan shrinks epoch after epoch
             planned = fit_epochs_to_budget(
                 epoch + 1, now - t_loop - uncounted + end_s, deadline - now - end_s
             )
-            t_end, val_before = now, val_total_s
+            t_end, val_before = now, uncounted
             # every rank must run the same schedule: rank 0's clock decides
             planned = int(broadcast_object(planned, info))
             if planned != cfg.epochs:
@@ -654,8 +658,7 @@ def _train(
             n_steps_epoch = 0
         barrier(info)
         if fit and finished:
-            end_s = time.monotonic() - t_end
-            end_s -= 0.0 if cfg.budget_counts_val else val_total_s - val_before
+            end_s = time.monotonic() - t_end - (uncounted_val() - val_before)
         if stopped or not finished:
             stop_reason = "budget"
             break
