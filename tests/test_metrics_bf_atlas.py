@@ -233,6 +233,30 @@ def test_glassware_pairs_at_640x480() -> None:
         assert got == expected, path
 
 
+@pytest.mark.parametrize("cols", [40, 48, 55, 61, 62, 63])
+def test_wide_tolerances_on_crops_that_fill_a_canvas_row(cols) -> None:
+    """Crops as wide as the whole image (so cut by both side borders) whose width leaves a
+    canvas row only a few columns beside them, dilated by up to 20 px: a dilation that runs off
+    the end of a row must land in a gutter, never in the next row's pixels (the canvas width
+    has to grow with the tolerance, not only with the crop). The prediction is a stripe at the
+    left, the GT one at the right, further apart than the tolerance: a dilation of one that
+    wrapped into the next row would match the other."""
+    rng = np.random.default_rng(cols)
+    h = 24
+    pairs = []
+    for _ in range(6):
+        gt = np.zeros((h, cols), bool)
+        pred = np.zeros((h, cols), bool)
+        gt[:, cols - int(rng.integers(3, 9))] = True
+        pred[:, int(rng.integers(1, 6))] = True
+        pred[int(rng.integers(0, h)), : cols // 3] = True
+        pairs.append((pred, gt))
+    tols = [20.0, 12.0, 2.0]
+    expected = want(pairs, tols)
+    for path, got in every_path(pairs, tols).items():
+        assert got == expected, path
+
+
 # --------------------------------------------------------------------------------------------
 # decoding the RLEs straight into packed canvases
 
