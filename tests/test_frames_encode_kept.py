@@ -115,12 +115,27 @@ def test_a_lost_frame_of_a_vanished_video_is_a_one_line_error(tmp_path: Path) ->
         extract_frames([other], out, FrameFilterConfig(), progress=False)
 
 
-@pytest.mark.parametrize("which", ["late", "several"])
+@pytest.mark.parametrize("which", ["late", "several", "landing past the blind grabs"])
 def test_far_frames_are_decoded_again_by_seeking_to_the_same_bytes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, which: str
 ) -> None:
     """Frames far into the real H.264 fixture are found by seeking (checked against the pHash
-    and sharpness the first pass measured), and written byte for byte as the first pass did."""
+    and sharpness the first pass measured), and written byte for byte as the first pass did.
+    The frames before the nominal position are grabbed unseen; on this stream (29.896 fps, so
+    a seek lands a frame or two off) that is enough every time. Where the grabs pass the frame
+    (here forced: more of them than the seek went back), the search is made again comparing
+    every frame, and the bytes are still right."""
+    searches: list[tuple[int, bool]] = []
+    real_seek = video_mod._seek_to
+
+    def seek_spy(cap, idx, want, config, blind):
+        found = real_seek(cap, idx, want, config, blind)
+        searches.append((blind, found is not None))
+        return found
+
+    monkeypatch.setattr(video_mod, "_seek_to", seek_spy)
+    if which.startswith("landing"):
+        monkeypatch.setattr(video_mod, "_SEEK_SLACK", -video_mod._SEEK_BACK // 2)
     video = fixture_path("lab_video", "graduated_cylinder_848x464.mp4")
     out = tmp_path / "out"
     extract_frames([video], out, FrameFilterConfig(), progress=False)
@@ -141,6 +156,11 @@ def test_far_frames_are_decoded_again_by_seeking_to_the_same_bytes(
     extract_frames([video], out, FrameFilterConfig(), progress=False)
     assert seeks and seeks[0] == {e.frame_index for e in lost}  # the seek path wrote them all
     assert _images(out) == before
+    blind = video_mod._SEEK_BACK - video_mod._SEEK_SLACK
+    if which.startswith("landing"):
+        assert (blind, False) in searches and (0, True) in searches
+    else:
+        assert searches and all(s == (blind, True) for s in searches), searches
 
 
 def test_a_seek_that_lands_elsewhere_falls_back_to_grabbing(tmp_path: Path) -> None:

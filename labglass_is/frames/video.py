@@ -679,10 +679,14 @@ def _write_held(
 
 
 # Past this many frames to the next wanted one, decoding again seeks rather than grabs on; a
-# seek goes this many frames short and searches forward, because a stream whose timestamps do
-# not count frames exactly (the fixture's 29.896 fps) lands a frame or two off.
+# seek goes _SEEK_BACK frames short and searches forward, because a stream whose timestamps do
+# not count frames exactly (the fixture's 29.896 fps) lands a frame or two off. The search
+# grabs without converting up to _SEEK_SLACK frames before the nominal position, and only
+# compares from there (each comparison converts the frame and measures it again); should the
+# landing be later than that, the search is made again comparing every frame.
 _SEEK_GAP = 64
 _SEEK_BACK = 16
+_SEEK_SLACK = 4
 
 
 @dataclass(frozen=True)
@@ -763,16 +767,9 @@ def _write_by_seeking(
         for idx in sorted(wanted):
             want = expected[idx]
             if idx - position > _SEEK_GAP:
-                if not cap.set(cv2.CAP_PROP_POS_FRAMES, idx - _SEEK_BACK):
-                    return None
-                frame = None
-                for _ in range(3 * _SEEK_BACK):
-                    ok, cand = cap.read()
-                    if not ok or cand is None:
-                        return None
-                    if want.matches(cand, config):
-                        frame = cand
-                        break
+                frame = _seek_to(cap, idx, want, config, _SEEK_BACK - _SEEK_SLACK)
+                if frame is None:
+                    frame = _seek_to(cap, idx, want, config, 0)
                 if frame is None:
                     return None
             else:
@@ -789,3 +786,22 @@ def _write_by_seeking(
         return done
     finally:
         cap.release()
+
+
+def _seek_to(
+    cap: cv2.VideoCapture, idx: int, want: Measured, config: FrameFilterConfig, blind: int
+) -> np.ndarray | None:
+    """Frame ``idx`` after a seek to ``_SEEK_BACK`` frames before it: ``blind`` frames grabbed
+    unseen, then each compared with ``want`` for up to ``3 * _SEEK_BACK`` frames in all."""
+    if not cap.set(cv2.CAP_PROP_POS_FRAMES, idx - _SEEK_BACK):
+        return None
+    for _ in range(blind):
+        if not cap.grab():
+            return None
+    for _ in range(3 * _SEEK_BACK - blind):
+        ok, cand = cap.read()
+        if not ok or cand is None:
+            return None
+        if want.matches(cand, config):
+            return cand
+    return None
