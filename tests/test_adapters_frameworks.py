@@ -166,8 +166,11 @@ def test_pointrend_trains_predicts_and_scores(split, tmp_path):
     assert rec["model"]["model"].startswith("point_rend/")
 
 
-def test_maskrcnn_trains_from_the_cli_predicts_and_scores(split, tmp_path, run_cli):
+def test_maskrcnn_trains_from_the_cli_predicts_and_scores(split, tmp_path, run_cli, monkeypatch):
     pytest.importorskip("torchvision", reason="torchvision not installed: pip install torchvision")
+    from labglass_is.bench import framework_train
+
+    monkeypatch.setattr(framework_train, "_PROGRESS_S", 0.0)  # a progress line every iteration
     train, _, root = split
     args = ["bench", "train", "--adapter", "maskrcnn", "--data", train, "--images", root / "images"]
     more = ["--imgsz", SIZE, "--iters", 3, "--time-budget-min", 0, "--batch", 2, "--json"]
@@ -175,6 +178,7 @@ def test_maskrcnn_trains_from_the_cli_predicts_and_scores(split, tmp_path, run_c
     assert code == 0, err
     summary = json.loads(out)
     assert summary["iterations"] == 1 and "wall-clock cap 0 s" in summary["budget"]
+    assert any(line.startswith("maskrcnn: iteration 1, loss ") for line in err.splitlines())
     code, _, err = run_cli(*args[:-1], tmp_path / "missing", "--out", tmp_path / "o", *more)
     assert code == 1 and "image folder not found" in err and len(err.strip().splitlines()) == 1
     ad, rec = _score("maskrcnn", Path(summary["weights"]), split, tmp_path)

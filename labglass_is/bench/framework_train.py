@@ -21,6 +21,7 @@ split) in the form the adapter loads.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,6 +32,9 @@ import numpy as np
 
 from ..errors import LabglassError
 from ..taxonomy import Taxonomy, default_taxonomy
+
+# seconds between the progress lines of the Mask R-CNN loop
+_PROGRESS_S = 60.0
 
 #: the config each adapter trains by default (the paper's rows: R50 models)
 DEFAULT_CONFIGS = {
@@ -378,6 +382,7 @@ def _train_maskrcnn(
     order: list[int] = []
     it = 0
     losses_seen: list[tuple[float, float]] = []
+    said = started  # a line a minute: an hour's run is otherwise silent
     while it < a["max_iters"]:
         batch = []
         for _ in range(a["batch_size"]):
@@ -397,6 +402,15 @@ def _train_maskrcnn(
         sched.step()
         it += 1
         losses_seen.append((time.monotonic() - started, float(loss.detach())))
+        if time.monotonic() - said >= _PROGRESS_S:
+            said = time.monotonic()
+            cap = "" if a["time_budget_s"] is None else f" of {a['time_budget_s']:.0f}"
+            print(
+                f"maskrcnn: iteration {it}, loss {losses_seen[-1][1]:.3f}, lr "
+                f"{opt.param_groups[0]['lr']:.2g}, {said - started:.0f}{cap} s",
+                file=sys.stderr,
+                flush=True,
+            )
         # checked after the step, as the mmdet hook does: every run trains at least once
         if a["time_budget_s"] is not None and time.monotonic() - started >= a["time_budget_s"]:
             break
