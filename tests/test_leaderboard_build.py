@@ -54,6 +54,20 @@ def test_readme_tables_sorted_reported_apart_commands_and_plot(board):
     assert again == text  # deterministic
 
 
+def test_readme_names_the_board_it_was_built_from(board, monkeypatch):
+    """The commands at the top of a board's README name that board's folder: relative to the
+    working directory, never a machine's absolute path."""
+    monkeypatch.chdir(board.parent)
+    text = build_leaderboard(board).readme.read_text()  # absolute, inside the working dir
+    assert "`labglass leaderboard build lb/` from `lb/results/*.json`" in text
+    assert "`labglass leaderboard verify lb/`" in text
+    assert str(board.parent) not in text
+    assert "build lb/" in build_leaderboard(Path("lb")).readme.read_text()
+    monkeypatch.chdir(ROOT)  # the board lies outside it: only its name
+    text = build_leaderboard(board).readme.read_text()
+    assert "`labglass leaderboard build lb/`" in text and str(board.parent) not in text
+
+
 def test_verify_fails_on_changed_metric_and_changed_predictions(board, run_cli):
     rec_path = board / "results" / "ci-tiny.json"
     for extra in ("fast-weak", "slow-strong"):

@@ -347,6 +347,17 @@ class LeaderboardBuild:
     n_reported: int
 
 
+def _shown(root: Path) -> str:
+    """The board's folder as its README names it: relative to the working directory where it
+    lies inside it (no machine's absolute path in a committed file), else its name."""
+    if root.is_absolute():
+        try:
+            root = root.relative_to(Path.cwd())
+        except ValueError:
+            root = Path(root.name)
+    return root.as_posix().rstrip("/") + "/"
+
+
 def build_leaderboard(root: str | Path) -> LeaderboardBuild:
     """Render ``root/README.md`` (+ ``root/pareto.png``) from ``root/results/*.json``."""
     root = Path(root)
@@ -361,11 +372,12 @@ def build_leaderboard(root: str | Path) -> LeaderboardBuild:
     reported_doc = load_reported(root / REPORTED_FILE)
     reported = reported_rows(reported_doc)
     plot = render_pareto(measured, reported, root / PLOT_FILE)
+    board = _shown(root)
     lines = [
         "# LabGlass-IS leaderboard",
         "",
-        "Rendered by `labglass leaderboard build leaderboard/` from `leaderboard/results/*.json`;",
-        "do not edit by hand. `labglass leaderboard verify leaderboard/` re-scores every stored",
+        f"Rendered by `labglass leaderboard build {board}` from `{board}results/*.json`;",
+        f"do not edit by hand. `labglass leaderboard verify {board}` re-scores every stored",
         "prediction file and fails on any metric that differs from its record.",
         "",
         "Metrics (docs/metrics.md): BF = Σ F over matched pairs / (TP + ½FP + ½FN), boundary",
