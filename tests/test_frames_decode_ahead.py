@@ -43,13 +43,19 @@ def test_decode_ahead_gives_what_decoding_in_line_gives(tmp_path: Path, cfg) -> 
     assert a[0]["kept"] > 0
 
 
-@pytest.mark.parametrize("where", ["grey_analysis_image", "sharpness"], ids=["reader", "filters"])
+@pytest.mark.parametrize(
+    "where",
+    [(video_mod._Timestamps, "__call__"), (video_mod.analysis, "grey_analysis_image")],
+    ids=["reader", "filters"],
+)
 def test_an_error_on_either_thread_stops_the_decoding_thread(
-    tmp_path: Path, monkeypatch, where: str
+    tmp_path: Path, monkeypatch, where
 ) -> None:
-    """The analysis image is made on the decoding thread, sharpness on the filters' one."""
+    """Frame times are read on the decoding thread, the analysis image is made on the filters'
+    one: an error on either is raised to the caller, and no decoding thread is left behind."""
+    owner, name = where
     calls = {"n": 0}
-    real = getattr(video_mod.analysis, where)
+    real = getattr(owner, name)
 
     def failing(*a):
         calls["n"] += 1
@@ -57,7 +63,7 @@ def test_an_error_on_either_thread_stops_the_decoding_thread(
             raise RuntimeError("boom")
         return real(*a)
 
-    monkeypatch.setattr(video_mod.analysis, where, failing)
+    monkeypatch.setattr(owner, name, failing)
     before = {t.name for t in threading.enumerate()}
     with pytest.raises(RuntimeError, match="boom"):
         process_video(VIDEO, "v", tmp_path, FrameFilterConfig(min_interval_s=0),

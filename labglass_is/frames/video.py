@@ -288,19 +288,20 @@ _AHEAD = 8
 
 
 class _FrameSource:
-    """The grabbed frames of a capture as ``(index, t, skip, retrieved, frame, gray)``, in
-    order.
+    """The grabbed frames of a capture as ``(index, t, skip, retrieved, frame)``, in order.
 
     ``skip`` names the stage that rejects a frame before it is converted (range, stride,
-    minimum interval), as the filters would; otherwise the frame is retrieved and its grey
-    analysis image made. With ``ahead``, grabbing and converting run on a thread of their own,
-    up to ``_AHEAD`` frames ahead of the filters, and each frame's analysis image on a third
-    (OpenCV releases the GIL in all of it). On a 10-minute 768x576 video the analysis image
-    (an area resize at a factor of 2.4) took 7.0 of the reader's 10.2 CPU-seconds, and the
-    filters waited 11.6 s for frames; on the third thread it runs while the reader grabs and
-    converts the next frame. The minimum-interval check then reads a ``last_kept_t`` that may
-    lag behind the filters' own; a lagging value is older, so the thread skips no frame the
-    filters would convert (it may convert a few they then skip, which the caller checks again).
+    minimum interval), as the filters would; otherwise the frame is retrieved. With ``ahead``,
+    grabbing and converting run on a thread of their own, up to ``_AHEAD`` frames ahead of the
+    filters (OpenCV releases the GIL in both). The minimum-interval check then reads a
+    ``last_kept_t`` that may lag behind the filters' own; a lagging value is older, so the
+    thread skips no frame the filters would convert (it converts some they then skip, which
+    the caller checks again).
+
+    The grey analysis image is the filters' to make, after their own minimum-interval check:
+    made here, ahead, it was made for every frame converted, and on a 10-minute 10 fps still
+    video that was 5,607 frames where the filters look at 3,277 (the frame after each kept one
+    is inside the interval, and the thread has not yet heard of the keeping).
     """
 
     def __init__(
@@ -312,7 +313,6 @@ class _FrameSource:
         self._ahead = ahead
         self._queue: Any = None
         self._thread: Any = None
-        self._pool: Any = None
 
     def _frames(self) -> Any:
         cfg, index = self.config, -1
@@ -320,27 +320,19 @@ class _FrameSource:
             index += 1
             t = self.stamp(self.cap, index)
             if t < cfg.start_s:
-                yield index, t, "out_of_range", False, None, None
+                yield index, t, "out_of_range", False, None
                 continue
             if cfg.end_s is not None and t > cfg.end_s:
-                yield index, t, "out_of_range", False, None, None
+                yield index, t, "out_of_range", False, None
                 return
             if index % cfg.stride:
-                yield index, t, "stride", False, None, None
+                yield index, t, "stride", False, None
                 continue
             if t - self.last_kept_t < cfg.min_interval_s - 1e-9:
-                yield index, t, "min_interval", False, None, None
+                yield index, t, "min_interval", False, None
                 continue
             ok, frame = self.cap.retrieve()
-            good = bool(ok) and frame is not None
-            gray = self._grey(frame) if good else None
-            yield index, t, None, good, frame, gray
-
-    def _grey(self, frame: np.ndarray) -> Any:
-        """The analysis image, or with ``ahead`` a future of it (resolved by ``__iter__``)."""
-        if self._pool is None:
-            return analysis.grey_analysis_image(frame, self.config.analysis_width)
-        return self._pool.submit(analysis.grey_analysis_image, frame, self.config.analysis_width)
+            yield index, t, None, bool(ok) and frame is not None, frame
 
     def _run(self) -> None:
         try:
@@ -356,9 +348,7 @@ class _FrameSource:
             return
         import queue
         import threading
-        from concurrent.futures import Future, ThreadPoolExecutor
 
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="analysis-image")
         self._queue = queue.Queue(maxsize=_AHEAD)
         self._thread = threading.Thread(target=self._run, name="decode-ahead", daemon=True)
         self._thread.start()
@@ -368,8 +358,6 @@ class _FrameSource:
                 return
             if isinstance(item, BaseException):
                 raise item
-            if isinstance(item[5], Future):
-                item = (*item[:5], item[5].result())
             yield item
 
     def close(self) -> None:
@@ -383,8 +371,6 @@ class _FrameSource:
                 except Exception:
                     pass
             self._thread.join()
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _decode_and_filter(
@@ -429,7 +415,7 @@ def _decode_and_filter(
 
     frames = _FrameSource(cap, config, stamp, ahead=decode_ahead)
     try:
-        for index, t, skip, retrieved, frame, gray in frames:
+        for index, t, skip, retrieved, frame in frames:
             report.frames_read = index + 1
             pending += 1
             if progress is not None and pending >= 16:
@@ -444,7 +430,7 @@ def _decode_and_filter(
             if t - last_kept_t < config.min_interval_s - 1e-9:
                 drop("min_interval")
                 continue
-            if not retrieved or frame is None or gray is None:
+            if not retrieved or frame is None:
                 drop("decode_error")
                 decode_errors_in_row += 1
                 if decode_errors_in_row >= _MAX_CONSECUTIVE_DECODE_ERRORS:
@@ -452,6 +438,7 @@ def _decode_and_filter(
                     break
                 continue
             decode_errors_in_row = 0
+            gray = analysis.grey_analysis_image(frame, config.analysis_width)
             h: int | None = None  # the pHash costs as much as the block gate: only when needed
             gate_score: float | None = None
             if last_kept_gray is not None and last_kept_gray.shape != gray.shape:
