@@ -178,7 +178,10 @@ def test_maskrcnn_trains_from_the_cli_predicts_and_scores(split, tmp_path, run_c
     assert code == 0, err
     summary = json.loads(out)
     assert summary["iterations"] == 1 and "wall-clock cap 0 s" in summary["budget"]
-    assert any(line.startswith("maskrcnn: iteration 1, loss ") for line in err.splitlines())
+    assert any(
+        line.startswith("maskrcnn: 1 iteration, ") and ", loss " in line
+        for line in err.splitlines()
+    )
     code, _, err = run_cli(*args[:-1], tmp_path / "missing", "--out", tmp_path / "o", *more)
     assert code == 1 and "image folder not found" in err and len(err.strip().splitlines()) == 1
     ad, rec = _score("maskrcnn", Path(summary["weights"]), split, tmp_path)

@@ -21,7 +21,6 @@ split) in the form the adapter loads.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,9 +30,11 @@ from typing import Any
 import numpy as np
 
 from ..errors import LabglassError
+from ..progress import Progress
 from ..taxonomy import Taxonomy, default_taxonomy
 
-# seconds between the progress lines of the Mask R-CNN loop
+# seconds between the progress lines of the Mask R-CNN loop off a terminal (an hour's run was
+# otherwise silent)
 _PROGRESS_S = 60.0
 
 #: the config each adapter trains by default (the paper's rows: R50 models)
@@ -382,7 +383,11 @@ def _train_maskrcnn(
     order: list[int] = []
     it = 0
     losses_seen: list[tuple[float, float]] = []
-    said = started  # a line a minute: an hour's run is otherwise silent
+    budget = a["time_budget_s"]
+    bar = Progress(
+        None if budget is not None else a["max_iters"], "maskrcnn", unit="iteration",
+        every_s=_PROGRESS_S,
+    )  # fmt: skip
     while it < a["max_iters"]:
         batch = []
         for _ in range(a["batch_size"]):
@@ -402,18 +407,13 @@ def _train_maskrcnn(
         sched.step()
         it += 1
         losses_seen.append((time.monotonic() - started, float(loss.detach())))
-        if time.monotonic() - said >= _PROGRESS_S:
-            said = time.monotonic()
-            cap = "" if a["time_budget_s"] is None else f" of {a['time_budget_s']:.0f}"
-            print(
-                f"maskrcnn: iteration {it}, loss {losses_seen[-1][1]:.3f}, lr "
-                f"{opt.param_groups[0]['lr']:.2g}, {said - started:.0f}{cap} s",
-                file=sys.stderr,
-                flush=True,
-            )
+        cap = "" if budget is None else f" of a {budget:.0f} s budget"
+        bar.set_note(f"loss {losses_seen[-1][1]:.3f}, lr {opt.param_groups[0]['lr']:.2g}{cap}")
+        bar.update()
         # checked after the step, as the mmdet hook does: every run trains at least once
-        if a["time_budget_s"] is not None and time.monotonic() - started >= a["time_budget_s"]:
+        if budget is not None and time.monotonic() - started >= budget:
             break
+    bar.close()
     seconds = time.monotonic() - started
     line = _budget_line(
         f"torchvision maskrcnn_resnet50_fpn (reference recipe, lr {lr:g})", it, seconds, a
