@@ -397,26 +397,45 @@ def test_a_budget_that_leaves_validation_out_buys_the_same_training(toy, tmp_pat
     assert summary["session_s"] > budget_s + 1.5, summary
 
 
-def test_fitted_epochs_end_the_schedule_with_the_budget(tmp_path):
-    """fit_epochs (the campaign's edge rows): a first plan of 1,000 epochs, far beyond an
-    8-second budget, is re-planned from the measured pace, so the run ends its linear LR
-    schedule inside the budget instead of being cut early in it."""
+class _TickClock:
+    """A stand-in for the trainer's ``time``: every reading advances by one fixed tick.
+
+    The trainer reads its clock the same number of times in every epoch of a toy run, so the
+    pace it measures is exactly steady and the test does not depend on how busy the machine is.
+    """
+
+    def __init__(self, tick_s: float) -> None:
+        self.tick_s = tick_s
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        self.now += self.tick_s
+        return self.now
+
+
+def test_fitted_epochs_end_the_schedule_with_the_budget(tmp_path, monkeypatch):
+    """fit_epochs (the campaign's edge rows): a first plan of 1,000 epochs, far beyond the
+    budget, is re-planned from the measured pace, so the run ends its linear LR schedule inside
+    the budget instead of being cut early in it. At a steady pace the plan is met exactly."""
+    import importlib
+
+    train_mod = importlib.import_module("labglass_is.models.train")
+    monkeypatch.setattr(train_mod, "time", _TickClock(0.05))
     data = make_toy_dataset(tmp_path / "toy8", n_images=8, size=(64, 64), seed=3)
-    budget_s = 8.0
+    budget_s = 8.0  # on the tick clock: about 10 epochs of 2 steps
     cfg = _tiny_cfg(data, tmp_path / "f", epochs=1000, max_minutes=budget_s / 60, batch=4)
     run = train(replace(cfg, fit_epochs=True, augment=NO_AUG))
     summary = json.loads((run / "summary.json").read_text())
     plans = summary["epoch_plans"]
     assert plans[0] == 1000 and summary["epochs_planned"] == plans[-1] < 1000, summary
-    # the plan was met: on a quiet machine every planned epoch runs; beside other work the
-    # pace wanders and the last epochs may not fit, so a quarter of the plan is allowed
-    assert summary["epochs_completed"] >= 0.75 * summary["epochs_planned"], summary
-    # (the budget clock's own tests hold a run to its budget + 5 %; here only the plan matters)
-    assert summary["session_s"] <= budget_s * 1.2, summary
-    # the last epoch's LR is near the end of the schedule (below 0.4 of the start), not where
-    # a 1,000-epoch schedule cut after a few epochs would be (0.99 of it)
+    assert summary["epochs_planned"] >= 5, summary
+    assert summary["stop_reason"] == "completed", summary
+    assert summary["epochs_completed"] == summary["epochs_planned"], summary
+    assert summary["session_s"] <= budget_s, summary
+    # the last epoch's LR is the end of the schedule, not where a 1,000-epoch schedule cut
+    # after a few epochs would be (0.99 of its start)
     last_lr = float(_rows(run)[-1]["lr"])
-    assert last_lr <= 0.4e-3, (last_lr, summary["epochs_planned"])
+    assert last_lr <= 0.2e-3, (last_lr, summary["epochs_planned"])
 
 
 def test_fit_epochs_needs_a_budget(toy, run_cli):
