@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 from pathlib import Path
 
 import cv2
@@ -216,3 +218,103 @@ def test_bench_train_offers_exactly_the_trainable_adapters():
     assert tuple(choices) == FRAMEWORK_ADAPTERS
     ns = train.parse_args(["--adapter", "yolact", "--data", "d", "--images", "i", "--out", "o"])
     assert (ns.iters, ns.imgsz, ns.batch, ns.time_budget_min) == (1000, 640, 2, None)
+
+
+def _signal_on_call(n: int, fn):
+    """``fn``, sending this process SIGINT (Ctrl-C) on its ``n``-th call, before running it."""
+    calls = {"n": 0}
+
+    def wrapped(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == n:
+            os.kill(os.getpid(), signal.SIGINT)
+        return fn(*args, **kwargs)
+
+    return wrapped
+
+
+def test_maskrcnn_stopped_by_ctrl_c_resumes_to_the_same_weights(split, tmp_path, monkeypatch):
+    """Ctrl-C in iteration 3 of 4: the iteration finishes, the state is saved, the loop stops;
+    the same command then trains iteration 4 and gives the weights of a run never stopped
+    (which saved its state after every iteration, and removed it at the end)."""
+    pytest.importorskip("torchvision", reason="torchvision not installed: pip install torchvision")
+    import torch
+
+    from labglass_is.bench import framework_train as ft
+
+    saved_at: list[int] = []
+    real_write = ft._ResumeState.write
+
+    def counting_write(self, document):
+        saved_at.append(document["labglass"]["iterations"])
+        return real_write(self, document)
+
+    monkeypatch.setattr(ft._ResumeState, "write", counting_write)
+    monkeypatch.setattr(ft, "_STATE_EVERY_S", 0.0)
+    straight = _train("maskrcnn", split, tmp_path / "a", max_iters=4)
+    assert saved_at == [1, 2, 3] and not (tmp_path / "a/train/maskrcnn.resume.pt").exists()
+
+    monkeypatch.setattr(ft, "_STATE_EVERY_S", 1e9)
+    real_load = ft._load_sample
+    monkeypatch.setattr(ft, "_load_sample", _signal_on_call(5, real_load))  # iteration 3
+    with pytest.raises(KeyboardInterrupt):
+        _train("maskrcnn", split, tmp_path / "b", max_iters=4)
+    state = tmp_path / "b/train/maskrcnn.resume.pt"
+    assert saved_at[3:] == [3] and state.is_file()
+    assert not (tmp_path / "b/train/maskrcnn.pth").exists()  # no final checkpoint yet
+
+    monkeypatch.setattr(ft, "_load_sample", real_load)
+    resumed = _train("maskrcnn", split, tmp_path / "b", max_iters=4)
+    assert resumed.iterations == 4 and not state.exists()
+    assert [p["iteration"] for p in resumed.settings["loss_curve"]] == [1, 2, 3, 4]
+    a = torch.load(straight.weights, map_location="cpu", weights_only=True)["state_dict"]
+    b = torch.load(resumed.weights, map_location="cpu", weights_only=True)["state_dict"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_resume_state_of_other_settings_is_not_mixed_in(split, tmp_path, monkeypatch, capsys):
+    pytest.importorskip("torchvision", reason="torchvision not installed: pip install torchvision")
+    from labglass_is.bench import framework_train as ft
+
+    monkeypatch.setattr(ft, "_load_sample", _signal_on_call(1, ft._load_sample))
+    with pytest.raises(KeyboardInterrupt):
+        _train("maskrcnn", split, tmp_path, max_iters=3)
+    assert "resume state saved to" in capsys.readouterr().err
+    monkeypatch.undo()
+    res = _train("maskrcnn", split, tmp_path, max_iters=3, seed=1, time_budget_s=0.0)
+    err = capsys.readouterr().err
+    assert "resume state of other settings (seed, time_budget_s); training afresh" in err
+    assert res.iterations == 1 and not (tmp_path / "train/maskrcnn.resume.pt").exists()
+
+
+def test_an_mmdet_loop_stopped_by_ctrl_c_resumes_where_it_stopped(
+    split, tmp_path, monkeypatch, capsys
+):
+    """mmengine's loop: Ctrl-C in iteration 2 of 3 saves the state (mmengine's checkpoint
+    with the budget spent and the loss curve); the same command resumes after iteration 2."""
+    _need_mmdet()
+    import torch
+    from mmengine.runner.loops import IterBasedTrainLoop
+
+    monkeypatch.setattr(
+        IterBasedTrainLoop, "run_iter", _signal_on_call(2, IterBasedTrainLoop.run_iter)
+    )
+    kw = {"config": "solov2/solov2-light_r18_fpn_ms-3x_coco.py", "max_iters": 3}
+    with pytest.raises(KeyboardInterrupt):
+        _train("solo", split, tmp_path, **kw)
+    state = tmp_path / "train/solo.resume.pth"
+    assert state.is_file() and not (tmp_path / "train/solo.pth").exists()
+    saved = torch.load(state, map_location="cpu", weights_only=False)
+    assert saved["meta"]["iter"] == 2 and "optimizer" in saved and "param_schedulers" in saved
+    before = saved["meta"]["labglass"]
+    monkeypatch.undo()
+    capsys.readouterr()
+    res = _train("solo", split, tmp_path, **kw)
+    err = capsys.readouterr().err
+    assert "solo: resuming" in err and "at iteration 2," in err
+    assert res.iterations == 3 and not state.exists()
+    curve = res.settings["loss_curve"]
+    assert [p["iteration"] for p in curve] == [1, 2, 3]
+    # the first two points are the stopped run's, not trained again; the clock went on
+    assert [p["loss"] for p in curve[:2]] == [v for _, v in before["losses"]]
+    assert curve[2]["time_s"] > before["elapsed_s"] >= curve[1]["time_s"] - 0.01

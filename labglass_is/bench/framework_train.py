@@ -16,11 +16,21 @@ split) in the form the adapter loads.
 - torchvision (``maskrcnn``): ``maskrcnn_resnet50_fpn`` and the reference recipe of
   ``references/detection`` (SGD momentum 0.9, weight decay 1e-4, lr 0.02 per 16 images, linear
   warm-up from 1/1000, horizontal flip).
+
+Both loops can resume. Every ``_STATE_EVERY_S`` seconds of training, and when interrupted
+(Ctrl-C), the loop's state goes to ``out_dir/<adapter>.resume.pt(h)`` with the settings it
+belongs to and the budget spent so far. Run the same command again and it continues from
+there: the iteration count, the learning-rate schedule, the loss curve and the wall-clock budget
+carry on where they stopped, and the state is removed once the final checkpoint is written. A
+state written under other settings is ignored (and said so), never mixed in. The Mask R-CNN loop
+resumes exactly (the same weights as a run never interrupted); mmengine's loop re-reads the data
+it had already trained on to reach its place in the data order, and that time is not counted.
 """
 
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -29,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import write_bytes
 from ..errors import LabglassError
 from ..progress import Progress
 from ..taxonomy import Taxonomy, default_taxonomy
@@ -36,6 +47,8 @@ from ..taxonomy import Taxonomy, default_taxonomy
 # seconds between the progress lines of the Mask R-CNN loop off a terminal (an hour's run was
 # otherwise silent)
 _PROGRESS_S = 60.0
+# seconds of training between two saves of the resume state (an R50 state is ~0.5 GB to write)
+_STATE_EVERY_S = 300.0
 
 #: the config each adapter trains by default (the paper's rows: R50 models)
 DEFAULT_CONFIGS = {
@@ -87,9 +100,11 @@ def train_framework(
     seed: int = 0,
     threads: int = 1,
     device: str = "cpu",
+    resume: bool = True,
 ) -> FrameworkTrainResult:
     """Train ``adapter``'s framework model on ``device``; the checkpoint is
-    ``out_dir/<adapter>.pth``."""
+    ``out_dir/<adapter>.pth``. ``resume``: continue from a resume state of the same settings in
+    ``out_dir`` (see the module's docstring); False starts afresh and replaces it."""
     if adapter not in FRAMEWORK_ADAPTERS:
         raise LabglassError(
             f"no framework training for adapter {adapter!r}; known: {', '.join(FRAMEWORK_ADAPTERS)}"
@@ -112,11 +127,12 @@ def train_framework(
         seed=seed,
         device=device,
     )
+    config = None if adapter == "maskrcnn" else config or DEFAULT_CONFIGS[adapter]
+    state = _ResumeState(adapter, config, train_json, images, out_dir, common, resume)
     if adapter == "maskrcnn":
-        return _train_maskrcnn(train_json, images, out_dir, **common)
-    return _train_mmdet(
-        adapter, config or DEFAULT_CONFIGS[adapter], train_json, images, out_dir, **common
-    )
+        return _train_maskrcnn(train_json, images, out_dir, state, **common)
+    assert config is not None
+    return _train_mmdet(adapter, config, train_json, images, out_dir, state, **common)
 
 
 def check_device(device: str, *, present: bool = True) -> None:
@@ -161,6 +177,128 @@ def _budget_line(what: str, n: int, seconds: float, a: dict[str, Any]) -> str:
     )
 
 
+class _ResumeState:
+    """Where a framework loop's resume state lives, and whether the one there is ours.
+
+    ``key`` holds every setting that decides the training (the split by the SHA-256 of its
+    bytes): a state is only resumed by a run whose key is equal.
+    """
+
+    def __init__(
+        self,
+        adapter: str,
+        config: str | None,
+        train_json: Path,
+        images: Path,
+        out_dir: Path,
+        settings: dict[str, Any],
+        resume: bool,
+    ) -> None:
+        import hashlib
+
+        self.adapter = adapter
+        self.path = out_dir / f"{adapter}.resume.{'pt' if adapter == 'maskrcnn' else 'pth'}"
+        self.key = {
+            "adapter": adapter,
+            "config": config,
+            "train_sha256": hashlib.sha256(train_json.read_bytes()).hexdigest(),
+            "images": str(images.resolve()),
+            **{k: settings[k] for k in sorted(settings)},
+        }
+        self.resume = resume
+        self.saved_at = time.monotonic()
+
+    def load(self) -> dict[str, Any] | None:
+        """The labglass part of the state (``key``, ``elapsed_s``, ``losses``, the loop's own
+        entries), or None when there is none to resume; a state of other settings or one that
+        cannot be read is reported on stderr and ignored."""
+        import torch
+
+        if not self.resume or not self.path.is_file():
+            return None
+        try:
+            doc = torch.load(self.path, map_location="cpu", weights_only=False)
+            ours = doc["labglass"] if "labglass" in doc else doc["meta"]["labglass"]
+        except Exception as exc:  # a torn or foreign file: training afresh is the safe answer
+            print(f"{self.path}: unreadable resume state ({exc}); training afresh", file=sys.stderr)
+            return None
+        if ours.get("key") != self.key:
+            differ = sorted(
+                k for k in set(self.key) | set(ours.get("key") or {})
+                if (ours.get("key") or {}).get(k) != self.key.get(k)
+            )  # fmt: skip
+            print(
+                f"{self.path}: resume state of other settings ({', '.join(differ)}); "
+                "training afresh",
+                file=sys.stderr,
+            )
+            return None
+        if "meta" in doc:  # mmengine's checkpoint: the loop's iteration is its own
+            ours["iterations"] = int(doc["meta"]["iter"])
+        return ours
+
+    def labglass(self, elapsed_s: float, losses: list[tuple[float, float]], **more: Any) -> dict:
+        return {"key": self.key, "elapsed_s": elapsed_s, "losses": list(losses), **more}
+
+    def due(self) -> bool:
+        return time.monotonic() - self.saved_at >= _STATE_EVERY_S
+
+    def write(self, document: dict[str, Any]) -> None:
+        """Write ``document`` atomically (a kill while writing leaves the previous state)."""
+        import io
+
+        import torch
+
+        buf = io.BytesIO()
+        torch.save(document, buf)
+        write_bytes(self.path, buf.getvalue())
+        self.saved_at = time.monotonic()
+
+    def announce(self, ours: dict[str, Any], iterations: int) -> None:
+        print(
+            f"{self.adapter}: resuming {self.path} at iteration {iterations}, "
+            f"{ours['elapsed_s']:.0f} s of training done",
+            file=sys.stderr,
+        )
+
+    def finished(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+class _StopAtIterationEnd:
+    """Ctrl-C (SIGINT) or SIGTERM during training: finish the iteration under way, save the
+    resume state, then stop with KeyboardInterrupt. Stopping inside a step could save weights
+    the optimiser had half updated. A second signal stops at once, as it always did."""
+
+    def __init__(self) -> None:
+        self.requested: int | None = None
+        self._before: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopAtIterationEnd:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():  # handlers live there only
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._before[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        import signal
+
+        self.requested = signum
+        for sig, handler in self._before.items():  # the next one is not deferred
+            signal.signal(sig, handler)
+        self._before.clear()
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, handler in self._before.items():
+            signal.signal(sig, handler)
+        self._before.clear()
+
+
 # --------------------------------------------------------------------------------------------
 # MMDetection: mmengine's Runner
 
@@ -171,6 +309,7 @@ def _train_mmdet(
     train_json: Path,
     images: Path,
     out_dir: Path,
+    state: _ResumeState,
     **a: Any,
 ) -> FrameworkTrainResult:
     from ..adapters import mmdet_models as mm
@@ -182,29 +321,68 @@ def _train_mmdet(
     classes = split_classes(train_json)
     cfg = mm.labglass_config(config, classes, image_size=a["image_size"])
     run_cfg = _runner_config(cfg, train_json, images, out_dir, **a)
+    ours = state.load()
+    if ours is not None:  # mmengine's own resume: weights, optimiser, schedules, iteration
+        run_cfg["load_from"], run_cfg["resume"] = _RESUME_SCHEME + str(state.path), True
+        _register_resume_scheme()
 
     budget = a["time_budget_s"]
     started = time.monotonic()
+    losses: list[tuple[float, float]] = [] if ours is None else list(ours["losses"])
+    stop = _StopAtIterationEnd()
 
-    losses: list[tuple[float, float]] = []
+    def write_state(runner: Any) -> None:
+        from ..atomic import atomic_path
+
+        meta = {"labglass": state.labglass(time.monotonic() - started, losses)}
+        with atomic_path(state.path) as tmp:  # mmengine writes by file name
+            runner.save_checkpoint(str(tmp.parent), tmp.name, meta=meta, by_epoch=False)
+        state.saved_at = time.monotonic()
 
     class WallClockBudget(Hook):
         """Stops the loop after the iteration that crosses the wall-clock budget; keeps each
-        iteration's total loss for the learning curve."""
+        iteration's total loss for the learning curve; saves the resume state."""
+
+        def before_train(self, runner) -> None:
+            nonlocal started
+            if ours is not None:
+                started = time.monotonic() - float(ours["elapsed_s"])
+                if budget is not None and float(ours["elapsed_s"]) >= budget:
+                    runner.train_loop.stop_training = True  # spent: only the checkpoint is left
+
+        def before_train_iter(self, runner, batch_idx, data_batch=None) -> None:
+            nonlocal started
+            if ours is not None and not getattr(self, "clock_set", False):
+                # a resumed session counts from its first iteration: building the model and
+                # re-reading the data already trained on are not training
+                started = time.monotonic() - float(ours["elapsed_s"])
+                self.clock_set = True
 
         def after_train_iter(self, runner, batch_idx, data_batch=None, outputs=None) -> None:
             total = (outputs or {}).get("loss") if isinstance(outputs, dict) else None
             if total is not None:
                 value = total.detach() if hasattr(total, "detach") else total
                 losses.append((time.monotonic() - started, float(value)))
-            if budget is not None and time.monotonic() - started >= budget:
+            out_of_time = budget is not None and time.monotonic() - started >= budget
+            if out_of_time:
+                runner.train_loop.stop_training = True
+            last = runner.iter + 1 >= runner.train_loop.max_iters
+            if stop.requested is not None or (state.due() and not out_of_time and not last):
+                write_state(runner)
+            if stop.requested is not None:
                 runner.train_loop.stop_training = True
 
     from mmengine.config import Config
 
     runner = Runner.from_cfg(Config(run_cfg))
     runner.register_hook(WallClockBudget(), priority="LOWEST")
-    runner.train()
+    with stop:
+        if ours is not None:
+            state.announce(ours, int(ours["iterations"]))
+        runner.train()
+    if stop.requested is not None:
+        print(f"{adapter}: stopped; resume state saved to {state.path}", file=sys.stderr)
+        raise KeyboardInterrupt
     seconds = time.monotonic() - started
     iters = int(runner.iter)
     weights = out_dir / f"{adapter}.pth"
@@ -218,6 +396,7 @@ def _train_mmdet(
     )
     model = runner.model.module if hasattr(runner.model, "module") else runner.model
     mm.save_checkpoint(model, cfg, weights, extra={"budget": line, "iterations": iters})
+    state.finished()
     return FrameworkTrainResult(
         weights=weights,
         adapter=adapter,
@@ -246,6 +425,24 @@ def loss_curve(losses: Sequence[tuple[float, float]], points: int = 100) -> list
             }
         )
     return out
+
+
+# mmengine 0.10 reads checkpoints with torch.load's default, which torch >= 2.6 made
+# weights_only: its own checkpoints (message hub, config text) are then refused. The resume
+# state is a file this module wrote into the output folder, read through a scheme of its own.
+_RESUME_SCHEME = "labglass-resume://"
+
+
+def _register_resume_scheme() -> None:
+    from mmengine.runner import CheckpointLoader
+
+    def load_resume_state(filename: str, map_location: Any = None) -> Any:
+        import torch
+
+        path = filename[len(_RESUME_SCHEME) :]
+        return torch.load(path, map_location=map_location, weights_only=False)
+
+    CheckpointLoader.register_scheme(_RESUME_SCHEME, load_resume_state, force=True)
 
 
 def _runner_config(
@@ -360,7 +557,7 @@ def _load_sample(item: dict[str, Any], rng: np.random.Generator) -> tuple[Any, d
 
 
 def _train_maskrcnn(
-    train_json: Path, images: Path, out_dir: Path, **a: Any
+    train_json: Path, images: Path, out_dir: Path, state: _ResumeState, **a: Any
 ) -> FrameworkTrainResult:
     import torch
 
@@ -379,40 +576,75 @@ def _train_maskrcnn(
         opt, lambda it: 1.0 if it >= warm else 1e-3 + (1 - 1e-3) * it / warm
     )
     rng = np.random.default_rng(a["seed"])
-    started = time.monotonic()
     order: list[int] = []
     it = 0
     losses_seen: list[tuple[float, float]] = []
+    elapsed_before = 0.0
+    ours = state.load()
+    if ours is not None:
+        model.load_state_dict(ours["model"])
+        opt.load_state_dict(ours["optimizer"])
+        sched.load_state_dict(ours["scheduler"])
+        rng.bit_generator.state = ours["numpy_rng"]
+        torch.set_rng_state(ours["torch_rng"])
+        order, it = list(ours["order"]), int(ours["iterations"])
+        losses_seen, elapsed_before = list(ours["losses"]), float(ours["elapsed_s"])
+        state.announce(ours, it)
+        del ours  # its tensors are in the model and optimiser now
+    started = time.monotonic() - elapsed_before
+
+    def save_state() -> None:
+        doc = state.labglass(
+            time.monotonic() - started,
+            losses_seen,
+            model=model.state_dict(),
+            optimizer=opt.state_dict(),
+            scheduler=sched.state_dict(),
+            numpy_rng=rng.bit_generator.state,
+            torch_rng=torch.get_rng_state(),
+            order=order,
+            iterations=it,
+        )
+        state.write({"labglass": doc})
+
     budget = a["time_budget_s"]
     bar = Progress(
-        None if budget is not None else a["max_iters"], "maskrcnn", unit="iteration",
+        None if budget is not None else a["max_iters"] - it, "maskrcnn", unit="iteration",
         every_s=_PROGRESS_S,
     )  # fmt: skip
-    while it < a["max_iters"]:
-        batch = []
-        for _ in range(a["batch_size"]):
-            if not order:
-                order = list(rng.permutation(len(items)))
-            batch.append(_load_sample(items[order.pop()], rng))
-        losses = model(
-            [b[0].to(device) for b in batch],
-            [{k: v.to(device) for k, v in b[1].items()} for b in batch],
-        )
-        loss = sum(losses.values())
-        if not torch.isfinite(loss):
-            raise LabglassError(f"Mask R-CNN loss is not finite at iteration {it}: {losses}")
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        it += 1
-        losses_seen.append((time.monotonic() - started, float(loss.detach())))
-        cap = "" if budget is None else f" of a {budget:.0f} s budget"
-        bar.set_note(f"loss {losses_seen[-1][1]:.3f}, lr {opt.param_groups[0]['lr']:.2g}{cap}")
-        bar.update()
-        # checked after the step, as the mmdet hook does: every run trains at least once
-        if budget is not None and time.monotonic() - started >= budget:
-            break
+    out_of_time = budget is not None and it > 0 and time.monotonic() - started >= budget
+    with _StopAtIterationEnd() as stop:
+        while it < a["max_iters"] and not out_of_time:
+            batch = []
+            for _ in range(a["batch_size"]):
+                if not order:
+                    order = list(rng.permutation(len(items)))
+                batch.append(_load_sample(items[order.pop()], rng))
+            losses = model(
+                [b[0].to(device) for b in batch],
+                [{k: v.to(device) for k, v in b[1].items()} for b in batch],
+            )
+            loss = sum(losses.values())
+            if not torch.isfinite(loss):
+                raise LabglassError(f"Mask R-CNN loss is not finite at iteration {it}: {losses}")
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            it += 1
+            losses_seen.append((time.monotonic() - started, float(loss.detach())))
+            cap = "" if budget is None else f" of a {budget:.0f} s budget"
+            bar.set_note(f"loss {losses_seen[-1][1]:.3f}, lr {opt.param_groups[0]['lr']:.2g}{cap}")
+            bar.update()
+            # checked after the step, as the mmdet hook does: every run trains at least once
+            out_of_time = budget is not None and time.monotonic() - started >= budget
+            if stop.requested is not None:
+                bar.close()
+                save_state()
+                print(f"maskrcnn: stopped; resume state saved to {state.path}", file=sys.stderr)
+                raise KeyboardInterrupt
+            if state.due() and it < a["max_iters"] and not out_of_time:
+                save_state()
     bar.close()
     seconds = time.monotonic() - started
     line = _budget_line(
@@ -422,6 +654,7 @@ def _train_maskrcnn(
     save_maskrcnn_checkpoint(
         model, weights, classes=classes, image_size=a["image_size"], budget=line
     )
+    state.finished()
     return FrameworkTrainResult(
         weights=weights,
         adapter="maskrcnn",

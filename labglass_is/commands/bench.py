@@ -399,6 +399,12 @@ def _register_train(bsub: argparse._SubParsersAction) -> None:
     t.add_argument("--batch", type=int, default=2, help="images per iteration (default 2)")
     t.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     t.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    t.add_argument(
+        "--restart",
+        action="store_true",
+        help="train afresh, ignoring the resume state in --out (<adapter>.resume.pt[h]: written "
+        "every few minutes and on Ctrl-C; by default the same command continues from it)",
+    )
     add_output_flags(t, what="training summary", progress=True)
     t.set_defaults(func=_train)
 
@@ -421,6 +427,7 @@ def _train(args: argparse.Namespace) -> int:
             batch_size=args.batch,
             seed=args.seed,
             threads=args.threads,
+            resume=not args.restart,
         )
     record = {
         "adapter": res.adapter,
