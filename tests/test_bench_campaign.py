@@ -104,12 +104,19 @@ def test_three_seeds_feed_table_ii_and_only_the_first_is_a_board_row(campaign):
 
 def test_max_seeds_runs_only_the_first_seeds_and_keeps_the_others(campaign, tmp_path):
     board, work, rows, (first,) = campaign
+    (board / "ablation.json").unlink()
+    said: list[str] = []
     (one,) = run_campaign(
-        board, work, budget=TINY, rows=rows, score=_score_untimed, log=lambda s: None,
+        board, work, budget=TINY, rows=rows, score=_score_untimed, log=said.append,
         max_seeds=1,
     )  # fmt: skip
     assert not one.retrained and one.seed_records == []
     assert all(p.is_file() for p in first.seed_records)  # seeds 1 and 2 stay on the board
+    # Table II is written from every seed on the board under this budget, not only this run's
+    assert any("Table II over seeds" in line for line in said)
+    (row,) = json.loads((board / "ablation.json").read_text())["rows"]
+    assert row["n_seeds"] == 3 and row["records"][2] == "seeds/edge-yolo-baseline-n-seed2.json"
+    assert "| 3 |" in (board / "ablation.md").read_text()
     with pytest.raises(LabglassError, match="max_seeds"):
         run_campaign(tmp_path / "b", tmp_path / "w", budget=TINY, rows=rows, max_seeds=0)
 

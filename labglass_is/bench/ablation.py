@@ -250,18 +250,19 @@ def render_table(
         "numbers and say little about the real LabGlass-IS data.",
         "",
         f"| Config | {' | '.join(LABELS[k] for k in ABLATION_SCORES)} | ms (e2e) "
-        "| ms (model) | Params (M) | GFLOPs | epochs done |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| ms (model) | Params (M) | GFLOPs | seeds | epochs done |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         hw = r.get("gflops_input")
         gf = f(r["gflops"], nd=2) + (f" @{hw[1]}x{hw[0]}" if hw and r["gflops"] else "")
         scores = " | ".join(cell(r, k) for k in ABLATION_SCORES)
+        epochs = ", ".join(str(e) for e in r["epochs_completed"] if e is not None) or "–"
         lines.append(
             f"| {r['config']} | {scores} "
             f"| {f(r['ms_end_to_end'])} | {f(r['ms_model_only'])} "
             f"| {f(None if r['params'] is None else r['params'] / 1e6, nd=2)} | {gf} "
-            f"| {', '.join(str(e) for e in r['epochs_completed'] if e is not None) or '–'} |"
+            f"| {r.get('n_seeds', '–')} | {epochs} |"
         )
     hw = rows[0]["hardware"] if rows else "?"
     if intervals.get("configs"):

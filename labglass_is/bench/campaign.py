@@ -453,7 +453,7 @@ def run_campaign(
                 results.append(res)
             else:
                 results[-1].seed_records.append(out)
-    table = _seed_table(leaderboard, b, [r for r in results if r.seed_records], data_name)
+    table = _seed_table(leaderboard, b, _seeded_records(leaderboard, b), data_name)
     if table is not None:
         log(f"campaign: Table II over seeds -> {table}")
     copy_reported_table(leaderboard)
@@ -536,8 +536,38 @@ def _run_one(
     return RowResult(row, out, trained, retrained, rescored)
 
 
+def _seeded_records(board: Path, b: CampaignBudget) -> list[tuple[CampaignRow, list[Path]]]:
+    """Each seeded row's records on ``board`` made under budget ``b`` (its first seed's record
+    and those of its other seeds that exist), whichever rows this run trained, so that a run of
+    one row rewrites Table II with the other rows' seeds still in it. Empty until some row has
+    a second seed."""
+    out = []
+    for row in ROWS:
+        if len(row.seeds) < 2:
+            continue
+        paths = []
+        for k, seed in enumerate(row.seeds):
+            name = row.name if k == 0 else f"{row.name}-seed{seed}"
+            path = (board / "results" if k == 0 else board / SEEDS_DIR) / f"{name}.json"
+            want = (b if seed == b.seed else replace(b, seed=seed)).key()
+            made = (
+                path.is_file()
+                and (json.loads(path.read_text(encoding="utf-8")).get("training") or {}).get(
+                    "campaign"
+                )
+                == want
+            )
+            if not made and k == 0:
+                break  # no board row for it under this budget: its other seeds wait for it
+            if made:
+                paths.append(path)
+        if paths:
+            out.append((row, paths))
+    return out if any(len(p) > 1 for _, p in out) else []
+
+
 def _seed_table(
-    board: Path, b: CampaignBudget, rows: Sequence[RowResult], data_name: str
+    board: Path, b: CampaignBudget, rows: Sequence[tuple[CampaignRow, list[Path]]], data_name: str
 ) -> Path | None:
     """``board/ablation.md`` (+ ``.json``): the rows trained with several seeds, as Table II."""
     if not rows:
@@ -545,19 +575,18 @@ def _seed_table(
     from .ablation import AblationConfig, ablation_row, write_ablation_table
 
     table_rows = []
-    for r in rows:
-        paths = [r.record, *r.seed_records]
+    for row, paths in rows:
         recs = [json.loads(p.read_text(encoding="utf-8")) for p in paths]
-        row = ablation_row(r.row.model, recs)
-        row["records"] = [p.relative_to(board).as_posix() for p in paths]
-        table_rows.append(row)
+        entry = ablation_row(row.model, recs)
+        entry["records"] = [p.relative_to(board).as_posix() for p in paths]
+        table_rows.append(entry)
     cfg = AblationConfig(
         data=board,
         out=board,
-        configs=[r.row.model for r in rows],
+        configs=[row.model for row, _ in rows],
         imgsz=b.imgsz,
         batch=b.batch,
-        seeds=list(rows[0].row.seeds),
+        seeds=sorted({s for row, _ in rows for s in row.seeds}),
         threads=b.threads,
         data_name=data_name,
         budget_override=b.line(),
