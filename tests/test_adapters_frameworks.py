@@ -318,3 +318,13 @@ def test_an_mmdet_loop_stopped_by_ctrl_c_resumes_where_it_stopped(
     # the first two points are the stopped run's, not trained again; the clock went on
     assert [p["loss"] for p in curve[:2]] == [v for _, v in before["losses"]]
     assert curve[2]["time_s"] > before["elapsed_s"] >= curve[1]["time_s"] - 0.01
+
+
+def test_a_missing_training_split_is_one_line(split, tmp_path, run_cli):
+    _, _, root = split
+    code, _, err = run_cli(
+        "bench", "train", "--adapter", "maskrcnn", "--data", tmp_path / "nope.json",
+        "--images", root / "images", "--out", tmp_path / "o", "--iters", 1,
+    )  # fmt: skip
+    assert code == 1 and "cannot read the training split" in err, err
+    assert "nope.json" in err and len(err.strip().splitlines()) == 1

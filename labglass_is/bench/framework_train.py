@@ -198,10 +198,14 @@ class _ResumeState:
 
         self.adapter = adapter
         self.path = out_dir / f"{adapter}.resume.{'pt' if adapter == 'maskrcnn' else 'pth'}"
+        try:
+            split_hash = hashlib.sha256(train_json.read_bytes()).hexdigest()
+        except OSError as exc:
+            raise LabglassError(f"cannot read the training split: {exc}", path=train_json) from exc
         self.key = {
             "adapter": adapter,
             "config": config,
-            "train_sha256": hashlib.sha256(train_json.read_bytes()).hexdigest(),
+            "train_sha256": split_hash,
             "images": str(images.resolve()),
             **{k: settings[k] for k in sorted(settings)},
         }
