@@ -57,6 +57,30 @@ def test_a_tiny_memory_budget_changes_nothing(
     assert _images(out) == _images(plain)
 
 
+def test_hold_mb_sets_the_budget_from_the_command_line(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, run_cli
+) -> None:
+    """``--hold-mb 1`` (a budget of about seven 256x192 frames): the overflow passes run and
+    the output is the plain run's; 0 is a one-line error."""
+    path, plain = static
+    budgets: list[int | None] = []
+    real = video_mod._Overflow.__init__
+
+    def spy(self, config, known, cache, hold_bytes):
+        budgets.append(hold_bytes)
+        real(self, config, known, cache, hold_bytes)
+
+    monkeypatch.setattr(video_mod._Overflow, "__init__", spy)
+    out = tmp_path / "cli"
+    code, _, err = run_cli("frames", path, "--out", out, "--min-interval", 0, "--hold-mb", 1)
+    assert code == 0, err
+    assert budgets == [1 << 20]
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)
+    code, _, err = run_cli("frames", path, "--out", tmp_path / "z", "--hold-mb", 0)
+    assert code == 1 and "--hold-mb must be at least 1" in err and err.count("\n") == 1
+
+
 def test_one_video_costs_one_duplicate_pass_and_an_old_part_is_decided_again(
     static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

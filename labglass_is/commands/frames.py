@@ -44,12 +44,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_threads_flag(o)
     o.add_argument(
+        "--hold-mb",
+        type=int,
+        default=None,
+        metavar="MB",
+        help="memory for the candidate frames held per video being decoded (default 768); "
+        "more means fewer overflow passes, faster on long still footage, same output",
+    )
+    o.add_argument(
         "--restart",
         action="store_true",
         help="forget the resume state of --out (needed after changing settings)",
     )
     add_output_flags(o, progress=True)
     p.set_defaults(func=_run)
+
+
+def _hold_bytes(mb: int) -> int:
+    from ..errors import LabglassError
+
+    if mb < 1:
+        raise LabglassError(f"--hold-mb must be at least 1, not {mb}", record="--hold-mb")
+    return mb << 20
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -70,6 +86,7 @@ def _run(args: argparse.Namespace) -> int:
         workers=workers,
         progress=show_progress(args),
         restart=args.restart,
+        hold_bytes=None if args.hold_mb is None else _hold_bytes(args.hold_mb),
     )
     for v in report.problems:
         print(f"labglass frames: warning: {v.one_line()}", file=sys.stderr)

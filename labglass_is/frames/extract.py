@@ -251,7 +251,12 @@ def _npy_bytes(arr: np.ndarray) -> bytes:
 
 
 def _worker(
-    video: str, video_id: str, out_dir: str, config: dict[str, Any], progress_q: Any
+    video: str,
+    video_id: str,
+    out_dir: str,
+    config: dict[str, Any],
+    progress_q: Any,
+    hold_bytes: int | None = None,
 ) -> dict[str, Any]:
     """Process one video in a worker process and store its part; returns its report."""
     cfg = FrameFilterConfig.from_dict(config)
@@ -265,7 +270,7 @@ def _worker(
     # one video per core already: no decode-ahead thread beside each
     result = process_video(
         path, video_id, out / IMAGES_DIR, cfg, image_prefix=IMAGES_DIR, progress=progress,
-        decode_ahead=False,
+        decode_ahead=False, hold_bytes=hold_bytes,
     )  # fmt: skip
     _save_part(_State(out), result, _video_signature(path), cfg.fingerprint())
     return result.report.to_dict()
@@ -360,13 +365,17 @@ def extract_frames(
     workers: int = 1,
     progress: bool = True,
     restart: bool = False,
+    hold_bytes: int | None = None,
 ) -> ExtractionReport:
     """Extract the non-redundant frames of ``videos`` into ``out_dir`` (see module docstring).
 
-    Videos run in ``workers`` parallel processes (1: in this process). Broken videos are
-    reported in the result, never raised; :attr:`ExtractionReport.any_readable` tells whether
-    anything at all could be read. A changed filter setting on an existing output raises
-    :class:`LabglassError` unless ``restart`` (which forgets the previous parts).
+    Videos run in ``workers`` parallel processes (1: in this process). ``hold_bytes``: memory
+    for the candidate frames held per video being decoded (default ``video.HOLD_BYTES``); more
+    means fewer overflow passes (faster on long still footage), never a different result.
+    Broken videos are reported in the result, never raised;
+    :attr:`ExtractionReport.any_readable` tells whether anything at all could be read. A
+    changed filter setting on an existing output raises :class:`LabglassError` unless
+    ``restart`` (which forgets the previous parts).
     """
     t0 = time.perf_counter()
     config = config or FrameFilterConfig()
@@ -411,11 +420,12 @@ def extract_frames(
                     config,
                     image_prefix=IMAGES_DIR,
                     progress=lambda n, vid=vid: bars.advance(vid, n),
+                    hold_bytes=hold_bytes,
                 )
                 _save_part(state, result, _video_signature(path), fp)
                 bars.done(vid)
         else:
-            _run_pool(todo, out_dir, config, workers, bars)
+            _run_pool(todo, out_dir, config, workers, bars, hold_bytes)
     finally:
         bars.close()
 
@@ -433,6 +443,7 @@ def _run_pool(
     config: FrameFilterConfig,
     workers: int,
     bars: _Bars,
+    hold_bytes: int | None = None,
 ) -> None:
     ctx = get_context("spawn")  # never fork a process that may hold OpenCV/torch threads
     # Workers (and the queue's manager) die with this process: a kill -9 of the command must
@@ -449,7 +460,9 @@ def _run_pool(
             initargs=watch,
         ) as pool:
             futures: dict[Future, str] = {
-                pool.submit(_worker, str(p), vid, str(out_dir), config.to_dict(), q): vid
+                pool.submit(
+                    _worker, str(p), vid, str(out_dir), config.to_dict(), q, hold_bytes
+                ): vid
                 for p, vid in todo
             }
             pending = set(futures)
