@@ -184,32 +184,3 @@ def test_a_group_apart_from_the_others_is_decided_alone_as_with_everything(
     rest = [k for g, (a, b) in enumerate(bounds) if not apart[g] for k in range(a, b)]
     together = remove_near_duplicates(hashes, sharp, thumbs, subset=rest, **kw)
     assert np.array_equal(together.keep[rest], everything.keep[rest])
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_settled_items_stay_kept_and_the_rest_are_decided_against_them(seed: int) -> None:
-    """An overflow pass's ``settled`` items (what its last pass kept) are kept uncompared; each
-    new item is decided as the pass decides any item, against the kept items sharper than it,
-    settled ones included."""
-    hashes, sharp, thumbs = _scene(seed, n_bases=3, n=36)
-    kw = {"max_hamming": MAX_HAMMING, "min_ssim": MIN_SSIM, "neighbours": 8}
-    first = remove_near_duplicates(hashes, sharp, thumbs, subset=range(18), **kw)
-    settled = np.flatnonzero(first.keep).tolist()
-    known: dict[tuple[int, int], float | None] = {}
-    dec = remove_near_duplicates(
-        hashes, sharp, thumbs, subset=settled + list(range(18, 36)), settled=settled,
-        known_ssim=known, **kw,
-    )  # fmt: skip
-    dropped_first = [k for k in range(18) if k not in settled]
-    assert dec.keep[settled].all() and not dec.keep[dropped_first].any()
-    new = range(18, 36)
-    assert any(j in settled for j in dec.duplicate_of.values())  # old keeps drop new items
-    for i in dec.duplicate_of:  # only new items are dropped, each against a sharper kept one
-        j = dec.duplicate_of[i]
-        assert i in new and dec.keep[j] and (-sharp[j], j) < (-sharp[i], i)
-        assert analysis.ssim(thumbs[i], thumbs[j]) >= MIN_SSIM
-    # no settled item was compared as the one being decided: every pair computed holds a new one
-    assert known and all(a in new or b in new for a, b in known)
-    # without ``settled``, some old keep is dropped by a sharper new item (what settling skips)
-    full = remove_near_duplicates(hashes, sharp, thumbs, subset=settled + list(new), **kw)
-    assert not full.keep[settled].all()

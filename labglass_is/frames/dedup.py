@@ -145,7 +145,6 @@ def remove_near_duplicates(
     known_ssim: dict[tuple[int, int], float | None] | None = None,
     cache: DedupCache | None = None,
     subset: Sequence[int] | None = None,
-    settled: Sequence[int] = (),
 ) -> DuplicateDecision:
     """Keep a set in which no item duplicates one of its compared kept neighbours (pHash close
     AND SSIM confirmed).
@@ -173,11 +172,6 @@ def remove_near_duplicates(
     ``max_hamming`` of each of its items (a union of connected parts of the pHash graph)
     gets exactly the decisions of the pass over all items: an item is only ever compared
     with kept items that close to it.
-
-    ``settled`` items (of the subset) are kept as they are, never compared when their turn
-    comes: a video's overflow pass decides only the candidates added since its last pass
-    against the ones that pass kept (video.py, ``_Overflow``), which is all it needs to choose
-    what stays in memory. Such a pass is not the pass over all items; the pass at the end is.
     """
     n = len(hashes)
     h = np.ascontiguousarray(hashes, dtype=np.uint64)
@@ -191,7 +185,6 @@ def remove_near_duplicates(
     ssim_of: dict[int, float] = {}
     stats = cache.stats
     known = {} if known_ssim is None else known_ssim
-    fixed = frozenset(int(k) for k in settled)
 
     def stat(k: int) -> analysis.SsimStats:
         if k not in stats:
@@ -200,7 +193,7 @@ def remove_near_duplicates(
 
     for i in order:
         best: tuple[float, int] | None = None
-        if kept and i not in fixed:
+        if kept:
             ks = np.asarray(kept)
             dist = imagehash.hamming_matrix(h[i : i + 1], h[ks])[0].astype(np.int64)
             close = np.flatnonzero(dist <= max_hamming)

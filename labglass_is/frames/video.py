@@ -541,11 +541,9 @@ def duplicate_pass(
     known: dict[tuple[int, int], float | None],
     cache: DedupCache | None = None,
     subset: Sequence[int] | None = None,
-    settled: Sequence[int] = (),
 ) -> DuplicateDecision:
-    """The near-duplicate pass of ``config`` over ``candidates`` (or ``subset`` of them, its
-    ``settled`` ones kept as they are): a video's own pass, its overflow passes and the global
-    pass over every video's."""
+    """The near-duplicate pass of ``config`` over ``candidates`` (or ``subset`` of them):
+    a video's own pass and the global pass over every video's."""
     return remove_near_duplicates(
         np.array([c.hash for c in candidates], dtype=np.uint64),
         np.array([c.sharpness for c in candidates], dtype=np.float64),
@@ -556,7 +554,6 @@ def duplicate_pass(
         known_ssim=known,
         cache=cache,
         subset=subset,
-        settled=settled,
     )
 
 
@@ -564,9 +561,8 @@ class _Overflow:
     """What happens to the held frames past the memory budget, on a thread of its own.
 
     From three quarters of ``hold_bytes`` a near-duplicate pass runs in the background over the
-    candidates added since the last such pass, against the ones that pass kept. Those stay
-    kept as they are (``settled``), not decided again: a long still video overflowed eight
-    times, and each pass over every candidate cost as much as the first.
+    candidates the last such pass kept plus those added since (not over all of them again: a
+    long still video overflowed eight times, and each full pass cost as much as the first).
     When it is done, the held frames it dropped are forgotten and the oldest others written
     until half the budget is held. Should the held frames reach the budget while it runs, the
     filters wait for it. On a 10-minute 768x576 still video these passes took 4.7 s, during
@@ -620,7 +616,7 @@ class _Overflow:
         # snapshots: the filters append to both lists while the pass runs
         self._future = self._pool.submit(
             duplicate_pass, candidates[:n], thumbs[:n], self.config, self.known, self.cache,
-            self._subset, self.kept,
+            self._subset,
         )  # fmt: skip
 
     def _release(self, held: deque[tuple[int, str, np.ndarray]], images_dir: Path) -> int:
