@@ -439,12 +439,8 @@ def run_campaign(
     results: list[RowResult] = []
     for row in chosen:
         for k, row_seed in enumerate(row.seeds[:max_seeds]):
-            rb = b if row_seed == b.seed else replace(b, seed=row_seed)
-            seed_name = row.name if k == 0 else f"{row.name}-seed{row_seed}"
-            # the first seed is the board's row; the others only feed Table II (seeds/)
-            out = (leaderboard / "results" if k == 0 else leaderboard / SEEDS_DIR) / (
-                f"{seed_name}.json"
-            )
+            rb = _seed_budget(b, row_seed)
+            seed_name, out = _seed_record(leaderboard, row, k, row_seed)
             res = _run_one(row, rb, data, work / "rows" / seed_name, out, seed_name, done,
                            leaderboard=leaderboard, data_name=data_name, score=score,
                            progress=progress, log=log)  # fmt: skip
@@ -536,38 +532,53 @@ def _run_one(
     return RowResult(row, out, trained, retrained, rescored)
 
 
-def _seeded_records(board: Path, b: CampaignBudget) -> list[tuple[CampaignRow, list[Path]]]:
+def _seed_budget(b: CampaignBudget, seed: int) -> CampaignBudget:
+    return b if seed == b.seed else replace(b, seed=seed)
+
+
+def _seed_record(board: Path, row: CampaignRow, k: int, seed: int) -> tuple[str, Path]:
+    """The name and record path of ``row``'s ``k``-th seed: the first seed is the board's row,
+    the others only feed Table II (``seeds/``)."""
+    name = row.name if k == 0 else f"{row.name}-seed{seed}"
+    return name, (board / "results" if k == 0 else board / SEEDS_DIR) / f"{name}.json"
+
+
+def _seeded_records(
+    board: Path, b: CampaignBudget
+) -> list[tuple[CampaignRow, list[Path], list[dict[str, Any]]]]:
     """Each seeded row's records on ``board`` made under budget ``b`` (its first seed's record
-    and those of its other seeds that exist), whichever rows this run trained, so that a run of
-    one row rewrites Table II with the other rows' seeds still in it. Empty until some row has
-    a second seed."""
+    and those of its other seeds that exist), with their contents, whichever rows this run
+    trained, so that a run of one row rewrites Table II with the other rows' seeds still in it.
+    Empty until some row has a second seed."""
     out = []
     for row in ROWS:
         if len(row.seeds) < 2:
             continue
-        paths = []
+        paths, recs = [], []
         for k, seed in enumerate(row.seeds):
-            name = row.name if k == 0 else f"{row.name}-seed{seed}"
-            path = (board / "results" if k == 0 else board / SEEDS_DIR) / f"{name}.json"
-            want = (b if seed == b.seed else replace(b, seed=seed)).key()
-            made = (
-                path.is_file()
-                and (json.loads(path.read_text(encoding="utf-8")).get("training") or {}).get(
-                    "campaign"
-                )
-                == want
+            path = _seed_record(board, row, k, seed)[1]
+            try:
+                rec = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+            except ValueError:
+                rec = None  # a torn record is not a seed of this table
+            made = rec is not None and (rec.get("training") or {}).get("campaign") == (
+                _seed_budget(b, seed).key()
             )
             if not made and k == 0:
                 break  # no board row for it under this budget: its other seeds wait for it
             if made:
                 paths.append(path)
+                recs.append(rec)
         if paths:
-            out.append((row, paths))
-    return out if any(len(p) > 1 for _, p in out) else []
+            out.append((row, paths, recs))
+    return out if any(len(p) > 1 for _, p, _ in out) else []
 
 
 def _seed_table(
-    board: Path, b: CampaignBudget, rows: Sequence[tuple[CampaignRow, list[Path]]], data_name: str
+    board: Path,
+    b: CampaignBudget,
+    rows: Sequence[tuple[CampaignRow, list[Path], list[dict[str, Any]]]],
+    data_name: str,
 ) -> Path | None:
     """``board/ablation.md`` (+ ``.json``): the rows trained with several seeds, as Table II."""
     if not rows:
@@ -575,18 +586,17 @@ def _seed_table(
     from .ablation import AblationConfig, ablation_row, write_ablation_table
 
     table_rows = []
-    for row, paths in rows:
-        recs = [json.loads(p.read_text(encoding="utf-8")) for p in paths]
+    for row, paths, recs in rows:
         entry = ablation_row(row.model, recs)
         entry["records"] = [p.relative_to(board).as_posix() for p in paths]
         table_rows.append(entry)
     cfg = AblationConfig(
         data=board,
         out=board,
-        configs=[row.model for row, _ in rows],
+        configs=[row.model for row, _, _ in rows],
         imgsz=b.imgsz,
         batch=b.batch,
-        seeds=sorted({s for row, _ in rows for s in row.seeds}),
+        seeds=sorted({s for row, _, _ in rows for s in row.seeds}),
         threads=b.threads,
         data_name=data_name,
         budget_override=b.line(),

@@ -32,14 +32,14 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..atomic import write_bytes
+from ..atomic import atomic_path
 from ..errors import LabglassError
 from ..progress import Progress
 from ..taxonomy import Taxonomy, default_taxonomy
@@ -249,13 +249,15 @@ class _ResumeState:
 
     def write(self, document: dict[str, Any]) -> None:
         """Write ``document`` atomically (a kill while writing leaves the previous state)."""
-        import io
-
         import torch
 
-        buf = io.BytesIO()
-        torch.save(document, buf)
-        write_bytes(self.path, buf.getvalue())
+        self.write_by_name(lambda tmp: torch.save(document, tmp))
+
+    def write_by_name(self, save: Callable[[Path], Any]) -> None:
+        """Atomically, with ``save(path)`` writing the state to a temporary sibling by name
+        (mmengine's ``save_checkpoint`` takes a folder and a file name)."""
+        with atomic_path(self.path) as tmp:
+            save(tmp)
         self.saved_at = time.monotonic()
 
     def announce(self, ours: dict[str, Any], iterations: int) -> None:
@@ -336,12 +338,10 @@ def _train_mmdet(
     stop = _StopAtIterationEnd()
 
     def write_state(runner: Any) -> None:
-        from ..atomic import atomic_path
-
         meta = {"labglass": state.labglass(time.monotonic() - started, losses)}
-        with atomic_path(state.path) as tmp:  # mmengine writes by file name
-            runner.save_checkpoint(str(tmp.parent), tmp.name, meta=meta, by_epoch=False)
-        state.saved_at = time.monotonic()
+        state.write_by_name(
+            lambda tmp: runner.save_checkpoint(str(tmp.parent), tmp.name, meta=meta, by_epoch=False)
+        )
 
     class WallClockBudget(Hook):
         """Stops the loop after the iteration that crosses the wall-clock budget; keeps each
