@@ -63,7 +63,8 @@ def test_ablation_table_from_injected_training(data, tmp_path):
     assert rows["full"]["n_seeds"] == 2
     md = table.path.read_text()
     assert "size n, 2 epochs, imgsz 128, batch 2" in md and "| baseline |" in md
-    assert "not the paper's" in md
+    assert "not the paper's" in md and "after 2 epoch(s) on the CPU" in md
+    assert "same wall clock" not in md  # equal epochs here: only the campaign's rows had a clock
     rec = read_record(tmp_path / "lb" / "results" / "edge-yolo-full-n-seed1.json")
     assert rec["training"]["seed"] == 1 and "2 epochs" in rec["training"]["budget"]
     assert (tmp_path / "lb" / "data" / "synthetic_test.json").is_file()

@@ -100,6 +100,10 @@ def test_three_seeds_feed_table_ii_and_only_the_first_is_a_board_row(campaign):
     assert table["intervals"]["configs"]["baseline"]["n_seeds"] == 3
     md = (board / "ablation.md").read_text()
     assert "0.08 min wall-clock of training per model" in md and "| baseline |" in md
+    # the budget names the seeds the table pools, and says the rows had equal time, not epochs
+    (budget,) = [line for line in md.splitlines() if line.startswith("Budget")]
+    assert "batch 4, seeds 0, 1, 2, from random initialisation" in budget
+    assert "same wall clock, not the same number of epochs" in md and "tiny" not in md
 
 
 def test_max_seeds_runs_only_the_first_seeds_and_keeps_the_others(campaign, tmp_path):

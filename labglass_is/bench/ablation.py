@@ -221,6 +221,28 @@ def write_ablation_table(rows: list[dict[str, Any]], cfg: AblationConfig) -> Abl
     return AblationTable(rows, md, path, json_path)
 
 
+def _caveat(cfg: AblationConfig) -> list[str]:
+    """What the table is not, in the words that fit how its rows were trained."""
+    lines = [
+        "These are synthetic-benchmark results; they are not the paper's numbers and say little",
+        "about the real LabGlass-IS data.",
+    ]
+    if cfg.budget_override:  # trained by the campaign: one wall clock for every row
+        lines += [
+            "Every row had the same wall clock, not the same number of epochs: a configuration",
+            "that costs more per step fits fewer epochs in it (last column). The paper's Table II",
+            "adds the modules at equal training, so a gap here is what a module gives per hour of",
+            "this hardware, not what it adds once both are trained to the end.",
+        ]
+    else:
+        lines[0] = (
+            f"These are synthetic-benchmark results after {cfg.epochs} epoch(s) on the CPU; "
+            "they are not the paper's numbers"
+        )
+        lines[1] = "and say little about the real LabGlass-IS data."
+    return lines
+
+
 def render_table(
     rows: list[dict[str, Any]], cfg: AblationConfig, intervals: dict[str, Any] | None = None
 ) -> str:
@@ -246,8 +268,7 @@ def render_table(
         "",
         f"Budget, identical for every row: {budget_text(cfg)}.",
         "Scored with `labglass bench run` on held-out synthetic scenes; scores ×100.",
-        "These are synthetic-benchmark results on a tiny CPU budget; they are not the paper's",
-        "numbers and say little about the real LabGlass-IS data.",
+        *_caveat(cfg),
         "",
         f"| Config | {' | '.join(LABELS[k] for k in ABLATION_SCORES)} | ms (e2e) "
         "| ms (model) | Params (M) | GFLOPs | seeds | epochs done |",

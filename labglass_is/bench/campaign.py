@@ -81,7 +81,9 @@ class CampaignBudget:
                 del d[name]
         return d
 
-    def line(self) -> str:
+    def line(self, seeds: Sequence[int] | None = None) -> str:
+        """The budget in words; ``seeds`` names the seeds of a table that pools several."""
+        seed = f"seed {self.seed}" if seeds is None else _seeds_text(seeds)
         if self.device == "cpu":
             where = f"{self.threads} CPU thread(s)"
         else:
@@ -89,7 +91,7 @@ class CampaignBudget:
         return (
             f"track {self.track}, {self.minutes:g} min wall-clock of training per model on "
             f"{where} (learning-curve validation not counted), "
-            f"imgsz {self.imgsz}, batch {self.batch}, seed {self.seed}, from random "
+            f"imgsz {self.imgsz}, batch {self.batch}, {seed}, from random "
             "initialisation; last checkpoint" + ("; fp16 inference" if self.half else "")
         )
 
@@ -98,6 +100,11 @@ class CampaignBudget:
         if self.device == "cpu":
             return {}
         return {"device": self.device, **({"half": True} if self.half else {})}
+
+
+def _seeds_text(seeds: Sequence[int]) -> str:
+    """ "seed 0" or "seeds 0, 1, 2": a pooled table's budget names every seed in it."""
+    return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(str(s) for s in seeds)
 
 
 @dataclass(frozen=True)
@@ -585,8 +592,9 @@ def _seed_table(
         return None
     from .ablation import AblationConfig, ablation_row, write_ablation_table
 
-    table_rows = []
+    table_rows, seeds = [], set()
     for row, paths, recs in rows:
+        seeds.update(int(r["training"]["campaign"]["seed"]) for r in recs)
         entry = ablation_row(row.model, recs)
         entry["records"] = [p.relative_to(board).as_posix() for p in paths]
         table_rows.append(entry)
@@ -599,7 +607,7 @@ def _seed_table(
         seeds=sorted({s for row, _, _ in rows for s in row.seeds}),
         threads=b.threads,
         data_name=data_name,
-        budget_override=b.line(),
+        budget_override=b.line(seeds=sorted(seeds)),
     )
     return write_ablation_table(table_rows, cfg).path
 
