@@ -70,6 +70,7 @@ class Progress:
         # terminal unless the job ran long enough to print a periodic one
         self.silent_if_quick = silent_if_quick
         self._lines = 0
+        self._n_shown: int | None = None  # the count the last line showed
         is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
         if self.enabled and (is_tty if terminal is None else terminal):
             from tqdm import tqdm
@@ -105,6 +106,7 @@ class Progress:
         if self.note:
             parts.append(self.note)
         self._lines += 1
+        self._n_shown = self.n
         print(", ".join(parts), file=self.stream, flush=True)
 
     def close(self) -> None:
@@ -114,7 +116,8 @@ class Progress:
         if self._bar is not None:
             self._bar.close()
         elif self.enabled and not (self.silent_if_quick and self._lines == 0):
-            self._line(time.perf_counter())
+            if self._n_shown != self.n:  # a periodic line may already show the final count
+                self._line(time.perf_counter())
 
     def wrap(self, items: Iterable[T]) -> Iterator[T]:
         """Yield ``items``, counting each one; closes when they are exhausted."""

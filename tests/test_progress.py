@@ -14,9 +14,22 @@ def test_lines_without_a_terminal_carry_count_rate_and_eta():
         for _ in range(2):
             bar.update()
     lines = out.getvalue().splitlines()
-    assert len(lines) == 3  # one per update (every_s=0) and the closing line
+    # one per update (every_s=0); the closing line would repeat the last, so it is not printed
+    assert len(lines) == 2
     assert re.match(r"trials: 1/4 trial, [0-9.]+ trial/s, 25 %, ETA .*, elapsed .*", lines[0])
     assert lines[-1].startswith("trials: 2/4 trial")
+
+
+def test_the_closing_line_is_printed_when_the_count_moved_since_the_last():
+    out = io.StringIO()
+    bar = Progress(10, "steps", stream=out, every_s=0.0)
+    bar.update(3)
+    bar.every_s = 3600.0  # no periodic line for the next updates
+    bar.update(4)
+    bar.close()
+    bar.close()  # twice: still one closing line
+    lines = out.getvalue().splitlines()
+    assert [line.split(",")[0] for line in lines] == ["steps: 3/10 it", "steps: 7/10 it"]
 
 
 def test_lines_are_spaced_in_time():
