@@ -55,12 +55,15 @@ class Progress:
         stream: IO[str] | None = None,
         every_s: float = LINE_EVERY_S,
         silent_if_quick: bool = False,
+        initial: int = 0,
     ) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled and not _silenced
         self.every_s = every_s
-        self.n = 0
+        # work done before this run (a resumed job): counted, but not in the rate
+        self.initial = initial
+        self.n = initial
         self.note = ""
         self._t0 = time.perf_counter()
         self._last_line = self._t0
@@ -75,7 +78,7 @@ class Progress:
         if self.enabled and (is_tty if terminal is None else terminal):
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream)
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream, initial=initial)
 
     def set_note(self, note: str) -> None:
         """A short status (e.g. the running loss) shown beside the count."""
@@ -95,7 +98,7 @@ class Progress:
 
     def _line(self, now: float) -> None:
         elapsed = now - self._t0
-        rate = self.n / elapsed if elapsed > 0 else 0.0
+        rate = (self.n - self.initial) / elapsed if elapsed > 0 else 0.0
         done = f"{self.n}/{self.total}" if self.total else f"{self.n}"
         parts = [f"{self.desc}: {done} {self.unit}", f"{rate:.2f} {self.unit}/s"]
         if self.total and self.n:

@@ -70,3 +70,18 @@ def test_quiet_silences_every_progress_of_a_command(capsys):
     loud.update()
     loud.close()
     assert "job: 1/1" in capsys.readouterr().err
+
+
+def test_a_resumed_job_counts_its_earlier_work_but_not_in_its_rate(monkeypatch):
+    import labglass_is.progress as progress
+
+    now = [100.0]
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    out = io.StringIO()
+    bar = Progress(10, "iterations", stream=out, every_s=1.0, initial=6)
+    now[0] += 2.0
+    bar.update(2)
+    bar.close()
+    (line,) = out.getvalue().splitlines()
+    # 8 of 10 done; 2 in this run's 2 s: 1 a second, 2 left, so 2 s to go
+    assert line.startswith("iterations: 8/10 it, 1.00 it/s, 80 %, ETA 2 s")

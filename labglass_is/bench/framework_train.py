@@ -613,8 +613,8 @@ def _train_maskrcnn(
 
     budget = a["time_budget_s"]
     bar = Progress(
-        None if budget is not None else a["max_iters"] - it, "maskrcnn", unit="iteration",
-        every_s=_PROGRESS_S,
+        None if budget is not None else a["max_iters"], "maskrcnn", unit="iteration",
+        every_s=_PROGRESS_S, initial=it,
     )  # fmt: skip
     out_of_time = budget is not None and it > 0 and time.monotonic() - started >= budget
     with _StopAtIterationEnd() as stop:
