@@ -223,24 +223,21 @@ def write_ablation_table(rows: list[dict[str, Any]], cfg: AblationConfig) -> Abl
 
 def _caveat(cfg: AblationConfig) -> list[str]:
     """What the table is not, in the words that fit how its rows were trained."""
-    lines = [
+    if not cfg.budget_override:  # trained here for a number of epochs
+        at_most = "at most " if cfg.time_budget_min else ""
+        return [
+            f"These are synthetic-benchmark results after {at_most}{cfg.epochs} epoch(s) on the "
+            "CPU;",
+            "they are not the paper's numbers and say little about the real LabGlass-IS data.",
+        ]
+    return [  # trained by the campaign: one wall clock for every row
         "These are synthetic-benchmark results; they are not the paper's numbers and say little",
         "about the real LabGlass-IS data.",
+        "Every row had the same wall clock, not the same number of epochs: a configuration",
+        "that costs more per step fits fewer epochs in it (last column). The paper's Table II",
+        "adds the modules at equal training, so a gap here is what a module gives per hour of",
+        "this hardware, not what it adds once both are trained to the end.",
     ]
-    if cfg.budget_override:  # trained by the campaign: one wall clock for every row
-        lines += [
-            "Every row had the same wall clock, not the same number of epochs: a configuration",
-            "that costs more per step fits fewer epochs in it (last column). The paper's Table II",
-            "adds the modules at equal training, so a gap here is what a module gives per hour of",
-            "this hardware, not what it adds once both are trained to the end.",
-        ]
-    else:
-        lines[0] = (
-            f"These are synthetic-benchmark results after {cfg.epochs} epoch(s) on the CPU; "
-            "they are not the paper's numbers"
-        )
-        lines[1] = "and say little about the real LabGlass-IS data."
-    return lines
 
 
 def render_table(

@@ -604,7 +604,7 @@ def _seed_table(
         configs=[row.model for row, _, _ in rows],
         imgsz=b.imgsz,
         batch=b.batch,
-        seeds=sorted({s for row, _, _ in rows for s in row.seeds}),
+        seeds=sorted(seeds),  # the seeds pooled, not those the rows declare
         threads=b.threads,
         data_name=data_name,
         budget_override=b.line(seeds=sorted(seeds)),
