@@ -72,8 +72,7 @@ class Progress:
         # for steps that are usually instant (reading a folder of files): no line at all off a
         # terminal unless the job ran long enough to print a periodic one
         self.silent_if_quick = silent_if_quick
-        self._lines = 0
-        self._n_shown: int | None = None  # the count the last line showed
+        self._n_shown: int | None = None  # the count the last line showed; None: no line yet
         is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
         if self.enabled and (is_tty if terminal is None else terminal):
             from tqdm import tqdm
@@ -108,7 +107,6 @@ class Progress:
         parts.append(f"elapsed {_duration(elapsed)}")
         if self.note:
             parts.append(self.note)
-        self._lines += 1
         self._n_shown = self.n
         print(", ".join(parts), file=self.stream, flush=True)
 
@@ -118,7 +116,7 @@ class Progress:
         self._closed = True
         if self._bar is not None:
             self._bar.close()
-        elif self.enabled and not (self.silent_if_quick and self._lines == 0):
+        elif self.enabled and not (self.silent_if_quick and self._n_shown is None):
             if self._n_shown != self.n:  # a periodic line may already show the final count
                 self._line(time.perf_counter())
 
