@@ -175,6 +175,38 @@ def test_batch_entries_may_be_empty() -> None:
     assert [tuple(s) for s in got[0]] == [(1.0, 1.0, 1.0)]
 
 
+@settings(max_examples=40, deadline=None)
+@given(pairs=st.lists(mask_pair(), min_size=1, max_size=5), seed=st.integers(0, 2**16))
+def test_boxed_reads_any_mask_dtype_and_missing_boxes(pairs, seed) -> None:
+    """Masks as 0/255 uint8 or as probabilities (binarised at > 0.5, like every entry point),
+    with a None box for an empty mask, give the bool masks' values."""
+    shape = pairs[0][0].shape
+    pairs = [(p, g) for p, g in pairs if p.shape == shape]
+    rng = np.random.default_rng(seed)
+    preds, gts = [p for p, _ in pairs], [g for _, g in pairs]
+    pb = [grown_box(p, rng) for p in preds]
+    gb = [grown_box(g, rng) for g in gts]
+    want = boundary_f_scores_boxed(preds, gts, pb, gb, TOLS)
+    as_u8 = [m.astype(np.uint8) * 255 for m in preds]
+    as_prob = [np.where(m, 0.75, 0.25).astype(np.float32) for m in gts]
+    assert boundary_f_scores_boxed(as_u8, as_prob, pb, gb, TOLS) == want
+    assert [[tuple(s) for s in v] for v in want] == [
+        [plain_bf(p, g, t) for t in TOLS] for p, g in pairs
+    ]
+
+
+def test_boxed_refuses_batches_that_do_not_line_up() -> None:
+    m = np.zeros((10, 12), bool)
+    m[2:5, 3:7] = True
+    box = [3.0, 2.0, 4.0, 3.0]
+    with pytest.raises(ValueError, match="one shape"):
+        boundary_f_scores_boxed([m], [m[:, :10]], [box], [box])
+    with pytest.raises(ValueError, match="as many boxes"):
+        boundary_f_scores_boxed([m, m], [m, m], [box], [box])
+    with pytest.raises(ValueError, match="as many predictions"):
+        boundary_f_scores_boxed([m, m], [m], [box], [box])
+
+
 def test_threads_do_not_share_working_memory() -> None:
     """The atlas keeps its buffers between calls, per thread: two threads never get the same
     memory (the check that catches a shared buffer: with one, the concurrent run below still

@@ -41,7 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .boundary_atlas import ALL_EDGES, Edges, FillFn, array_fill, atlas_counts
+from .boundary_atlas import ALL_EDGES, Edges, FillFn, array_fill, atlas_counts, window_fill
 from .rle_crop import write_windows_bits
 
 
@@ -263,20 +263,29 @@ def pair_window(
     )
 
 
-def pair_windows(
+def _window_array(
     pred_boxes: Sequence[Box | None], gt_boxes: Sequence[Box | None], shape: tuple[int, int]
-) -> list[tuple[int, int, int, int] | None]:
-    """:func:`pair_window` of many pairs at once (the same values, in numpy)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """(y0, y1, x0, x1) per pair as an int64 (n, 4) array and whether each pair has a window
+    (:func:`pair_window`'s values, in numpy)."""
     n = len(pred_boxes)
     if n != len(gt_boxes):
         raise ValueError("as many prediction boxes as GT boxes are needed")
     if not n:
-        return []
-    empty = [0.0, 0.0, 0.0, 0.0]
-    b = np.array(
-        [[empty if v is None else list(v) for v in (p, g)] for p, g in zip(pred_boxes, gt_boxes)],
-        dtype=np.float64,
-    ).reshape(n, 2, 4)
+        return np.zeros((0, 4), np.int64), np.zeros(0, bool)
+    try:  # every box given: one conversion, no per-box Python
+        b = np.stack(
+            [np.asarray(pred_boxes, np.float64), np.asarray(gt_boxes, np.float64)], axis=1
+        ).reshape(n, 2, 4)
+    except (TypeError, ValueError):  # a None among them: an empty mask
+        empty = [0.0, 0.0, 0.0, 0.0]
+        b = np.array(
+            [
+                [empty if v is None else list(v) for v in (p, g)]
+                for p, g in zip(pred_boxes, gt_boxes)
+            ],
+            dtype=np.float64,
+        ).reshape(n, 2, 4)
     valid = (b[..., 2] > 0) & (b[..., 3] > 0)
     lo = np.where(valid[..., None], b[..., :2], np.inf).min(axis=1)
     hi = np.where(valid[..., None], b[..., :2] + b[..., 2:], -np.inf).max(axis=1)
@@ -288,8 +297,15 @@ def pair_windows(
     y1 = np.minimum(np.ceil(hi[:, 1]) + 1, h)
     x0 = np.maximum(np.floor(lo[:, 0]) - 1, 0)
     x1 = np.minimum(np.ceil(hi[:, 0]) + 1, w)
-    wins = np.stack([y0, y1, x0, x1], axis=1).astype(np.int64).tolist()
-    return [tuple(v) if ok else None for v, ok in zip(wins, any_valid.tolist())]
+    return np.stack([y0, y1, x0, x1], axis=1).astype(np.int64), any_valid
+
+
+def pair_windows(
+    pred_boxes: Sequence[Box | None], gt_boxes: Sequence[Box | None], shape: tuple[int, int]
+) -> list[tuple[int, int, int, int] | None]:
+    """:func:`pair_window` of many pairs at once (the same values, in numpy)."""
+    wins, ok = _window_array(pred_boxes, gt_boxes, shape)
+    return [tuple(v) if k else None for v, k in zip(wins.tolist(), ok.tolist())]
 
 
 def boundary_f_scores_batch(
@@ -336,25 +352,33 @@ def boundary_f_scores_boxed(
     shape = np.shape(gts[0])
     radii = [tolerance_pixels(t, shape) for t in tolerances]
     h, w = shape
-    shapes: list[tuple[int, int] | None] = []
-    edges: list[Edges] = []
-    pred_crops: list[np.ndarray] = []
-    gt_crops: list[np.ndarray] = []
-    # one plain loop: per pair this is most of what is left beside the atlas
-    for p, g, win in zip(preds, gts, pair_windows(pred_boxes, gt_boxes, shape), strict=True):
-        pred, gt = np.asarray(p), np.asarray(g)
-        if pred.shape != shape or gt.shape != shape:
-            raise ValueError("all masks of a batch must have one shape")
-        if win is None:
-            shapes.append(None)
-            continue
-        y0, y1, x0, x1 = win
-        pc, gc = pred[y0:y1, x0:x1], gt[y0:y1, x0:x1]
-        pred_crops.append(pc if pc.dtype == np.bool_ else binarise(pc))
-        gt_crops.append(gc if gc.dtype == np.bool_ else binarise(gc))
-        shapes.append((y1 - y0, x1 - x0))
-        edges.append((y0 == 0, y1 == h, x0 == 0, x1 == w))
-    return _scores(shapes, edges, array_fill(pred_crops, gt_crops), radii)
+    if len(preds) != len(gts):
+        raise ValueError("as many predictions as GT masks are needed")
+    preds = [m if isinstance(m, np.ndarray) else np.asarray(m) for m in preds]
+    gts = [m if isinstance(m, np.ndarray) else np.asarray(m) for m in gts]
+    if any(m.shape != shape for m in (*preds, *gts)):
+        raise ValueError("all masks of a batch must have one shape")
+    wins, has = _window_array(pred_boxes, gt_boxes, shape)
+    if len(wins) != len(preds):
+        raise ValueError("as many boxes as masks are needed")
+    todo = np.flatnonzero(has)
+    kept = wins[todo]
+    sizes = np.stack([kept[:, 1] - kept[:, 0], kept[:, 3] - kept[:, 2]], axis=1).tolist()
+    edges: list[Edges] = list(
+        zip(
+            *(
+                v.tolist()
+                for v in (kept[:, 0] == 0, kept[:, 1] == h, kept[:, 2] == 0, kept[:, 3] == w)
+            )
+        )
+    )
+    it = iter(sizes)
+    shapes = [tuple(next(it)) if k else None for k in has.tolist()]
+    order = todo.tolist()
+    fill = window_fill(
+        [preds[k] for k in order], [gts[k] for k in order], [tuple(v) for v in kept.tolist()]
+    )
+    return _scores(shapes, edges, fill, radii)
 
 
 def boundary_f_scores_rle(

@@ -430,3 +430,32 @@ def array_fill(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray]) -> FillFn
             words[c.offset // WORD : (c.offset + area) // WORD] = packed
 
     return fill
+
+
+def window_fill(
+    preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], windows: Sequence[tuple[int, ...]]
+) -> FillFn:
+    """A ``fill`` for full-size masks (bool, or anything binarised at > 0.5) and the window
+    ``(y0, y1, x0, x1)`` of each pair: only the windows are read."""
+
+    def fill(words: np.ndarray, group: list[Canvas]) -> None:
+        # the shared byte canvas as bool: a bool crop is then copied as it is, without a view
+        scratch = _scratch("canvas", max(c.height * c.width for c in group), "u1").view(np.bool_)
+        for c in group:
+            area = c.height * c.width
+            canvas = scratch[:area].reshape(c.height, c.width)
+            canvas.fill(False)
+            for k, y in zip(c.pairs, c.ys):
+                y0, y1, x0, x1 = windows[k]
+                rows, cols = y1 - y0, x1 - x0
+                for m, top in ((preds[k], y), (gts[k], c.half + y)):
+                    crop = m[y0:y1, x0:x1]
+                    dst = canvas[top : top + rows, 1 : 1 + cols]
+                    if crop.dtype == np.bool_:
+                        dst[...] = crop
+                    else:
+                        np.greater(crop, 0.5, out=dst)
+            packed = np.packbits(scratch[:area], bitorder="little").view("<u8")
+            words[c.offset // WORD : (c.offset + area) // WORD] = packed
+
+    return fill
