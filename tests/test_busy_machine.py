@@ -20,7 +20,14 @@ from pathlib import Path
 
 import pytest
 
-BURN = "while True:\n    pass\n"
+# A busy loop that ends by itself once the test process is gone (a killed pytest never reaches
+# the fixture's teardown, and a burner left behind spoils every timing after it).
+BURN = (
+    "import os, sys\n"
+    "parent, n = int(sys.argv[1]), 0\n"
+    "while n % 1_000_000 or os.getppid() == parent:\n"
+    "    n += 1\n"
+)
 #: the train stage's budget in this test, and the 5 % a budget may be overrun by
 BUDGET_MIN = 0.75
 
@@ -30,7 +37,10 @@ def burners() -> Iterator[None]:
     from labglass_is.threads import usable_cores
 
     # two on this project's 2-core machine: one per usable core, so every core is taken
-    procs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(max(2, usable_cores()))]
+    procs = [
+        subprocess.Popen([sys.executable, "-c", BURN, str(os.getpid())])
+        for _ in range(max(2, usable_cores()))
+    ]
     try:
         yield
     finally:
