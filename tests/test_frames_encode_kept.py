@@ -81,6 +81,18 @@ def test_hold_mb_sets_the_budget_from_the_command_line(
     assert code == 1 and "--hold-mb must be at least 1" in err and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True])
+def test_a_held_memory_that_is_no_positive_byte_count_is_refused_before_any_output(
+    static: tuple[Path, Path], tmp_path: Path, bad: object
+) -> None:
+    from labglass_is.errors import LabglassError
+
+    out = tmp_path / "out"
+    with pytest.raises(LabglassError, match="held-frame memory must be a positive"):
+        extract_frames([static[0]], out, CFG, progress=False, hold_bytes=bad)  # type: ignore[arg-type]
+    assert not out.exists()
+
+
 def test_one_video_costs_one_duplicate_pass_and_an_old_part_is_decided_again(
     static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -386,6 +386,13 @@ def extract_frames(
     videos = list(unique.values())
     if not videos:
         raise LabglassError("no videos given")
+    if hold_bytes is not None and (
+        isinstance(hold_bytes, bool) or int(hold_bytes) != hold_bytes or hold_bytes < 1
+    ):
+        # a zero or negative budget would overflow on every frame and never hold one
+        raise LabglassError(
+            f"the held-frame memory must be a positive number of bytes, not {hold_bytes!r}"
+        )
     if out_dir.exists() and not out_dir.is_dir():
         raise LabglassError("the output path exists and is not a folder", path=out_dir)
     state = _State(out_dir)
