@@ -642,7 +642,7 @@ class _Overflow:
         held.clear()
         held.extend(stay)
         if self._writing is not None:
-            self._written()  # one batch at a time: memory stays within the budget and a half
+            self._written()  # one batch at a time, counted as held until it is written
         total = sum(f.nbytes for _, _, f in held)
         batch: list[tuple[Path, np.ndarray]] = []
         while held and total > self.hold_bytes // 2:
