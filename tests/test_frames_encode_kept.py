@@ -57,41 +57,6 @@ def test_a_tiny_memory_budget_changes_nothing(
     assert _images(out) == _images(plain)
 
 
-def test_frames_written_early_are_encoded_beside_the_filters_and_their_errors_surface(
-    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Past the budget the oldest held frames are written on a thread of their own (the
-    filters go on meanwhile); the output is the plain run's, and a failed write fails the
-    run rather than leaving a frame missing."""
-    import threading
-
-    path, plain = static
-    real = video_mod.write_bytes
-    writers: list[str] = []
-
-    def spy(target: Path, data: bytes) -> None:
-        writers.append(threading.current_thread().name)
-        real(target, data)
-
-    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
-    monkeypatch.setattr(video_mod, "write_bytes", spy)
-    out = tmp_path / "early"
-    extract_frames([path], out, CFG, progress=False)
-    assert any(n.startswith("overflow-write") for n in writers)
-    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
-    assert _images(out) == _images(plain)
-
-    def full_disk(target: Path, data: bytes) -> None:
-        if threading.current_thread().name.startswith("overflow-write"):
-            raise OSError(28, "No space left on device", str(target))
-        real(target, data)
-
-    monkeypatch.setattr(video_mod, "write_bytes", full_disk)
-    with pytest.raises(OSError, match="No space left"):
-        extract_frames([path], tmp_path / "full", CFG, progress=False)
-    assert not any(t.name.startswith("overflow-") for t in threading.enumerate())
-
-
 def test_hold_mb_sets_the_budget_from_the_command_line(
     static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, run_cli
 ) -> None:

@@ -155,19 +155,14 @@ def _encode(frame: np.ndarray, config: FrameFilterConfig) -> bytes:
     return buf.tobytes()
 
 
-def _write_in_order(items: list[tuple[Path, np.ndarray]], config: FrameFilterConfig) -> None:
-    """Encode and write ``(path, frame)`` one after the other on the calling thread."""
-    for path, frame in items:
-        write_bytes(path, _encode(frame, config))
-
-
 def _write_frames(items: list[tuple[Path, np.ndarray]], config: FrameFilterConfig) -> None:
     """Encode and write ``(path, frame)`` in order. Encoding releases the GIL, so it runs on
     as many threads as OpenCV may use: the cores in process, one in a pool worker (whose
     processes are the parallelism); the files are written in order on this thread."""
     workers = min(len(items), max(1, cv2.getNumThreads()))
     if workers <= 1:
-        _write_in_order(items, config)
+        for path, frame in items:
+            write_bytes(path, _encode(frame, config))
         return
     from concurrent.futures import ThreadPoolExecutor
 
@@ -509,7 +504,6 @@ def _decode_and_filter(
             since_kept.clear()
             last_kept_gray, last_kept_hash, last_kept_t = gray, h, t
             frames.last_kept_t = t
-        overflow.finish()
     finally:
         frames.close()
         overflow.close()  # the pass at the end reads and extends what an overflow pass uses
@@ -593,11 +587,6 @@ class _Overflow:
         self._pool: Any = None
         self._future: Any = None
         self._subset: list[int] = []
-        # the oldest frames are encoded on a thread of their own, one batch at a time, while
-        # the filters go on (encoding them on the filters' thread stood the filters still)
-        self._writer: Any = None
-        self._writing: Any = None
-        self._writing_bytes = 0
 
     def step(
         self,
@@ -607,10 +596,7 @@ class _Overflow:
         thumbs: list[np.ndarray],
         images_dir: Path,
     ) -> int:
-        """Called after each new candidate; returns the bytes still held (the batch being
-        written counts until it is written)."""
-        if self._writing is not None and self._writing.done():
-            held_bytes -= self._written()
+        """Called after each new candidate; returns the bytes still held."""
         if self._future is not None and (self._future.done() or held_bytes > self.hold_bytes):
             held_bytes = self._release(held, images_dir)
         if self._future is None and held_bytes > self.hold_bytes * 3 // 4:
@@ -641,46 +627,21 @@ class _Overflow:
         stay = [h for h in held if h[0] not in dropped]
         held.clear()
         held.extend(stay)
-        if self._writing is not None:
-            self._written()  # one batch at a time, counted as held until it is written
         total = sum(f.nbytes for _, _, f in held)
-        batch: list[tuple[Path, np.ndarray]] = []
         while held and total > self.hold_bytes // 2:
             _, name, frame = held.popleft()
             total -= frame.nbytes
-            batch.append((images_dir / name, frame))
-        if batch:
-            if self._writer is None:
-                from concurrent.futures import ThreadPoolExecutor
-
-                self._writer = ThreadPoolExecutor(1, thread_name_prefix="overflow-write")
-            self._writing = self._writer.submit(_write_in_order, batch, self.config)
-            self._writing_bytes = sum(f.nbytes for _, f in batch)
-        return total + self._writing_bytes
-
-    def _written(self) -> int:
-        """Wait for the batch being written (raising its error) and return its bytes."""
-        self._writing.result()
-        self._writing = None
-        freed, self._writing_bytes = self._writing_bytes, 0
-        return freed
-
-    def finish(self) -> None:
-        """Wait for the frames being written; an error writing them is raised here."""
-        if self._writing is not None:
-            self._written()
+            write_bytes(images_dir / name, _encode(frame, self.config))
+        return total
 
     def close(self) -> None:
-        """Wait for a pass still running (its result is not needed any more) and for the
-        frames being written, and end both threads; errors are left to :meth:`finish`."""
+        """Wait for a pass still running (its result is not needed any more) and end the
+        thread."""
         if self._future is not None:
             self._future.exception()  # waits; an error of a pass not applied changes nothing
             self._future = None
-        if self._writing is not None:
-            self._writing.exception()
-        for pool in (self._pool, self._writer):
-            if pool is not None:
-                pool.shutdown(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
 
 
 def _write_held(
