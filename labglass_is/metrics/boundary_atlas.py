@@ -410,26 +410,9 @@ def atlas_counts(
 
 
 def array_fill(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray]) -> FillFn:
-    """A ``fill`` for crops given as arrays (bool or 0/1 uint8; views of full-size masks too):
-    each canvas is written as bytes, then packed."""
-
-    def fill(words: np.ndarray, group: list[Canvas]) -> None:
-        # one buffer for every canvas, kept between calls (fresh pages are slow)
-        scratch = _scratch("canvas", max(c.height * c.width for c in group), "u1")
-        for c in group:
-            area = c.height * c.width
-            canvas = scratch[:area].reshape(c.height, c.width)
-            canvas.fill(0)
-            for k, y in zip(c.pairs, c.ys):
-                p, g = preds[k], gts[k]
-                rows, cols = p.shape
-                canvas[y : y + rows, 1 : 1 + cols] = p.view(np.uint8) if p.dtype == bool else p
-                yg = c.half + y
-                canvas[yg : yg + rows, 1 : 1 + cols] = g.view(np.uint8) if g.dtype == bool else g
-            packed = np.packbits(scratch[:area], bitorder="little").view("<u8")
-            words[c.offset // WORD : (c.offset + area) // WORD] = packed
-
-    return fill
+    """A ``fill`` for crops given as arrays (bool, or anything binarised at > 0.5; views of
+    full-size masks too)."""
+    return window_fill(preds, gts, [(0, p.shape[0], 0, p.shape[1]) for p in preds])
 
 
 def window_fill(
