@@ -134,6 +134,15 @@ def test_ablation_default_configs_are_all_configs():
     assert tuple(ns.configs.split(",")) == ALL_CONFIGS
 
 
+def test_ablation_defaults_to_three_seeds_in_the_command_and_the_api():
+    """Table II is read against seed noise: by default every configuration trains 3 seeds."""
+    from labglass_is.bench.ablation import AblationConfig
+
+    ns = dict(LEAVES)["bench ablation"].parse_args(["--data", "d"])
+    assert ns.seeds == "0,1,2"
+    assert AblationConfig(data="d").seeds == [0, 1, 2]
+
+
 def test_an_output_path_that_is_an_input_is_refused_before_reading(tmp_path, run_cli):
     from conftest import fixture_path
 

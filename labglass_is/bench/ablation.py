@@ -37,7 +37,7 @@ class AblationConfig:
     epochs: int = 3
     imgsz: int = 320
     batch: int = 4
-    seeds: list[int] = field(default_factory=lambda: [0])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # Table II: over 3 seeds
     time_budget_min: float | None = None
     threads: int = 1
     repeats: int = 50

@@ -120,7 +120,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--epochs", type=int, default=3, help="epochs per run (default 3)")
     a.add_argument("--imgsz", type=int, default=320, help="training and test size (default 320)")
     a.add_argument("--batch", type=int, default=4, help="batch size (default 4)")
-    a.add_argument("--seeds", default="0", help="comma-separated training seeds")
+    a.add_argument(
+        "--seeds",
+        default="0,1,2",
+        help="comma-separated training seeds (default 0,1,2: each row's mean ± std over seeds and "
+        "the interval of the seed mean, so a gap can be read against seed noise)",
+    )
     a.add_argument(
         "--time-budget-min",
         type=float,
