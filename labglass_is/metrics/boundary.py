@@ -364,20 +364,12 @@ def boundary_f_scores_boxed(
     todo = np.flatnonzero(has)
     kept = wins[todo]
     sizes = np.stack([kept[:, 1] - kept[:, 0], kept[:, 3] - kept[:, 2]], axis=1).tolist()
-    edges: list[Edges] = list(
-        zip(
-            *(
-                v.tolist()
-                for v in (kept[:, 0] == 0, kept[:, 1] == h, kept[:, 2] == 0, kept[:, 3] == w)
-            )
-        )
-    )
+    at_border = kept == np.array([0, h, 0, w])  # (top, bottom, left, right) per pair
+    edges: list[Edges] = [tuple(e) for e in at_border.tolist()]
     it = iter(sizes)
     shapes = [tuple(next(it)) if k else None for k in has.tolist()]
     order = todo.tolist()
-    fill = window_fill(
-        [preds[k] for k in order], [gts[k] for k in order], [tuple(v) for v in kept.tolist()]
-    )
+    fill = window_fill([preds[k] for k in order], [gts[k] for k in order], kept.tolist())
     return _scores(shapes, edges, fill, radii)
 
 

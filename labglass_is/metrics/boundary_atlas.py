@@ -416,7 +416,7 @@ def array_fill(preds: Sequence[np.ndarray], gts: Sequence[np.ndarray]) -> FillFn
 
 
 def window_fill(
-    preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], windows: Sequence[tuple[int, ...]]
+    preds: Sequence[np.ndarray], gts: Sequence[np.ndarray], windows: Sequence[Sequence[int]]
 ) -> FillFn:
     """A ``fill`` for full-size masks (bool, or anything binarised at > 0.5) and the window
     ``(y0, y1, x0, x1)`` of each pair: only the windows are read."""
