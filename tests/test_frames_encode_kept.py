@@ -256,3 +256,96 @@ def test_an_error_in_a_background_overflow_pass_is_raised(
     monkeypatch.setattr(video_mod, "duplicate_pass", broken)
     with pytest.raises(RuntimeError, match="the overflow pass broke"):
         extract_frames([path], tmp_path / "broken", CFG, progress=False)
+
+
+def _tiny_budget_run(path: Path, out: Path, monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """A run with a budget of 2-3 frames; returns the names of the threads that decoded again
+    through ``video.write_frames_again`` (the video stage's, not the driver's)."""
+    import threading
+
+    from labglass_is.frames import extract as extract_mod
+
+    again: list[str] = []
+    real = video_mod.write_frames_again
+
+    def spy(*args, **kwargs):
+        again.append(threading.current_thread().name)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
+    monkeypatch.setattr(video_mod, "write_frames_again", spy)
+    driver: list[int] = []
+    real_driver = extract_mod.write_frames_again
+
+    def driver_spy(vpath, wanted, *args, **kwargs):
+        driver.append(len(wanted))
+        return real_driver(vpath, wanted, *args, **kwargs)
+
+    monkeypatch.setattr(extract_mod, "write_frames_again", driver_spy)
+    extract_frames([path], out, CFG, progress=False)
+    return again + [f"driver:{n}" for n in driver]
+
+
+def test_forgotten_frames_the_pass_keeps_are_decoded_again_while_it_decides(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path, plain = static
+    out = tmp_path / "again"
+    calls = _tiny_budget_run(path, out, monkeypatch)
+    assert calls and set(calls) == {"decode-again"}  # all of it on the thread, none left over
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)
+
+
+def test_frames_the_thread_cannot_produce_are_left_to_the_driver(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path, plain = static
+    import threading
+
+    def cannot(video_path, wanted, config, expected=None):
+        assert threading.current_thread().name == "decode-again"
+        return sorted(wanted)  # produced nothing
+
+    out = tmp_path / "left"
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
+    monkeypatch.setattr(video_mod, "write_frames_again", cannot)
+    extract_frames([path], out, CFG, progress=False)
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)  # the driver decoded them again from the file
+
+
+def test_an_error_while_decoding_again_is_raised_and_the_thread_ends(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
+    monkeypatch.setattr(video_mod, "write_frames_again", full)
+    with pytest.raises(OSError, match="No space left"):
+        extract_frames([static[0]], tmp_path / "full", CFG, progress=False)
+    assert not [t for t in threading.enumerate() if t.name == "decode-again"]
+
+
+def test_a_pass_that_fails_stops_the_thread(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+
+    real = video_mod.duplicate_pass
+
+    def failing(*args, on_keep=None, **kwargs):
+        if on_keep is None:  # an overflow pass
+            return real(*args, **kwargs)
+        for pos in range(len(args[0])):
+            on_keep(pos)
+        raise RuntimeError("the pass broke")
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
+    monkeypatch.setattr(video_mod, "duplicate_pass", failing)
+    with pytest.raises(RuntimeError, match="the pass broke"):
+        extract_frames([static[0]], tmp_path / "broke", CFG, progress=False)
+    assert not [t for t in threading.enumerate() if t.name == "decode-again"]

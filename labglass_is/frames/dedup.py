@@ -145,6 +145,7 @@ def remove_near_duplicates(
     known_ssim: dict[tuple[int, int], float | None] | None = None,
     cache: DedupCache | None = None,
     subset: Sequence[int] | None = None,
+    on_keep: Callable[[int], None] | None = None,
 ) -> DuplicateDecision:
     """Keep a set in which no item duplicates one of its compared kept neighbours (pHash close
     AND SSIM confirmed).
@@ -172,6 +173,9 @@ def remove_near_duplicates(
     ``max_hamming`` of each of its items (a union of connected parts of the pHash graph)
     gets exactly the decisions of the pass over all items: an item is only ever compared
     with kept items that close to it.
+
+    ``on_keep`` is told of each item as it is kept: an item once kept stays kept, so a caller
+    can act on it (decode it again, write it) while the pass goes on.
     """
     n = len(hashes)
     h = np.ascontiguousarray(hashes, dtype=np.uint64)
@@ -213,6 +217,8 @@ def remove_near_duplicates(
         if best is None:
             keep[i] = True
             kept.append(i)
+            if on_keep is not None:
+                on_keep(i)
         else:
             duplicate_of[i] = best[1]
             ssim_of[i] = round(best[0], 4)

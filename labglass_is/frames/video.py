@@ -528,7 +528,10 @@ def _decode_and_filter(
     if report.message and report.status == "ok":
         report.status = "truncated"
     thumb_arr = np.stack(thumbs) if thumbs else np.zeros((0, 1, config.ssim_width), np.uint8)
-    decision = _write_held(held, candidates, thumbs, images_dir, config, known, cache)
+    again = None
+    if decode_ahead and overflow.forgotten:  # a core to spare: decode again while deciding
+        again = _AgainWhileDeciding(Path(report.video_path), images_dir, config, overflow.forgotten)
+    decision = _write_held(held, candidates, thumbs, images_dir, config, known, cache, again)
     pairs = [(a, b, v) for (a, b), v in sorted(known.items())]
     report.seconds = round(time.perf_counter() - t0, 4)
     return VideoResult(report, candidates, thumb_arr, pairs, decision)
@@ -541,6 +544,7 @@ def duplicate_pass(
     known: dict[tuple[int, int], float | None],
     cache: DedupCache | None = None,
     subset: Sequence[int] | None = None,
+    on_keep: Callable[[int], None] | None = None,
 ) -> DuplicateDecision:
     """The near-duplicate pass of ``config`` over ``candidates`` (or ``subset`` of them):
     a video's own pass and the global pass over every video's."""
@@ -554,6 +558,7 @@ def duplicate_pass(
         known_ssim=known,
         cache=cache,
         subset=subset,
+        on_keep=on_keep,
     )
 
 
@@ -584,6 +589,7 @@ class _Overflow:
         self.config, self.known, self.cache, self.hold_bytes = config, known, cache, hold_bytes
         self.kept: list[int] = []  # what the last pass kept ...
         self.seen = 0  # ... out of the first ``seen`` candidates
+        self.forgotten: dict[int, str] = {}  # candidate position -> file name, never written
         self._pool: Any = None
         self._future: Any = None
         self._subset: list[int] = []
@@ -624,6 +630,7 @@ class _Overflow:
         self._future = None
         self.kept = [k for k in self._subset if keep.keep[k]]
         dropped = {k for k in self._subset if not keep.keep[k]}
+        self.forgotten.update((pos, name) for pos, name, _ in held if pos in dropped)
         stay = [h for h in held if h[0] not in dropped]
         held.clear()
         held.extend(stay)
@@ -652,17 +659,105 @@ def _write_held(
     config: FrameFilterConfig,
     known: dict[tuple[int, int], float | None],
     cache: DedupCache,
+    again: _AgainWhileDeciding | None = None,
 ) -> DuplicateDecision | None:
     """Run the near-duplicate pass over all this video's candidates and write the held frames
     it keeps (temp file + rename, no fsync per frame: it cost as much as the filters together;
     the driver flushes once before it records the video as finished). Returns the decision,
     which stands in the global pass where no other video comes close (``groups_apart``); the
-    SSIMs it computed stay in ``known`` for the global pass to reuse."""
+    SSIMs it computed stay in ``known`` for the global pass to reuse.
+
+    With ``again``, the forgotten frames the pass keeps are decoded again while it runs."""
     if not candidates:
+        if again is not None:
+            again.finish()
         return None
-    decision = duplicate_pass(candidates, thumbs, config, known, cache)
+    on_keep = None
+    if again is not None:
+
+        def on_keep(pos: int) -> None:
+            again.want(pos, candidates[pos], thumbs[pos])
+
+    try:
+        decision = duplicate_pass(candidates, thumbs, config, known, cache, on_keep=on_keep)
+    except BaseException:
+        if again is not None:
+            again.cancel()
+        raise
+    if again is not None:
+        again.finish()
     _write_frames([(images_dir / n, f) for pos, n, f in held if decision.keep[pos]], config)
     return decision
+
+
+class _AgainWhileDeciding:
+    """Decodes again, on a thread of its own, the forgotten frames (:class:`_Overflow`) that the
+    video's final near-duplicate pass keeps, while the pass goes on: a frame once kept stays
+    kept, and the pass (Python, the GIL) and decoding (OpenCV, which releases it) overlap. On
+    the 10-minute still video both took 1.6-1.9 s one after the other.
+
+    The frames asked for since the last batch go to :func:`write_frames_again` together, in
+    frame order. A frame it cannot produce is left unwritten: the driver, which writes every
+    kept frame missing after the global pass, decodes it again from the start or says why it
+    cannot."""
+
+    def __init__(
+        self, video_path: Path, images_dir: Path, config: FrameFilterConfig,
+        forgotten: dict[int, str],
+    ) -> None:  # fmt: skip
+        import threading
+
+        self.video_path, self.images_dir, self.config = video_path, images_dir, config
+        self.forgotten = forgotten
+        self._wanted: dict[int, tuple[Path, Measured]] = {}
+        self._closed = self._cancelled = False
+        self._error: BaseException | None = None
+        self._cv = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name="decode-again", daemon=True)
+        self._thread.start()
+
+    def want(self, pos: int, candidate: Candidate, thumb: np.ndarray) -> None:
+        """Candidate ``pos`` is kept: decode it again if it was forgotten."""
+        name = self.forgotten.get(pos)
+        if name is None:
+            return
+        measured = Measured(candidate.hash, candidate.sharpness, thumb)
+        with self._cv:
+            self._wanted[candidate.frame_index] = (self.images_dir / name, measured)
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._wanted and not self._closed:
+                    self._cv.wait()
+                if self._cancelled or not self._wanted:
+                    return
+                batch, self._wanted = self._wanted, {}
+            try:
+                write_frames_again(
+                    self.video_path, {i: p for i, (p, _) in batch.items()}, self.config,
+                    {i: m for i, (_, m) in batch.items()},
+                )  # fmt: skip
+            except BaseException as exc:  # raised on the pass's thread by finish()
+                self._error = exc
+                return
+
+    def finish(self) -> None:
+        """Wait until every frame asked for is written (or left to the driver)."""
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+
+    def cancel(self) -> None:
+        """Stop after the batch being decoded; what it wrote stays (each file is whole)."""
+        with self._cv:
+            self._closed = self._cancelled = True
+            self._cv.notify()
+        self._thread.join()
 
 
 # Past this many frames to the next wanted one, decoding again seeks rather than grabs on; a
