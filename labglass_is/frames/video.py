@@ -27,12 +27,33 @@ from .config import FrameFilterConfig
 from .dedup import DedupCache, DuplicateDecision, remove_near_duplicates
 
 
-def open_capture(path: Path) -> cv2.VideoCapture:
+def open_capture(path: Path, threads: int | None = None) -> cv2.VideoCapture:
     """``cv2.VideoCapture`` of ``path`` with FFmpeg's own log silenced: a broken file is
     reported in the video's one-line status, not by FFmpeg lines such as "moov atom not
-    found" on the terminal (the user may still set OPENCV_FFMPEG_LOGLEVEL to see them)."""
+    found" on the terminal (the user may still set OPENCV_FFMPEG_LOGLEVEL to see them).
+
+    ``threads`` sets FFmpeg's decoding threads (:func:`decoding_threads`); a file FFmpeg
+    will not open that way is opened as OpenCV chooses, as without it."""
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read at each open
+    if threads is not None:
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
+        if cap.isOpened():
+            return cap
+        cap.release()
     return cv2.VideoCapture(str(path))
+
+
+def decoding_threads() -> int:
+    """FFmpeg's decoding threads for a video whose frames this process filters as they come:
+    the threads OpenCV may use less one, for the filters, and at least one (FFmpeg's own
+    default is one per core).
+
+    Frame threading bought no speed where the cores are shared with the filters: on 2 cores,
+    decoding alone the 10-minute still video (mp4v) took 4.6-5.0 s and 4.7-5.0 CPU-s on one
+    thread against 4.8-5.1 s and 5.9-6.3 CPU-s on two, and the real H.264 fixture 0.44 s
+    (0.53 CPU-s) against 0.46 s (0.64); the extra CPU time is the filters'. Frames decode to
+    the same pixels whatever the thread count."""
+    return max(1, cv2.getNumThreads() - 1)
 
 
 ProgressFn = Callable[[int], None]
@@ -234,7 +255,7 @@ def process_video(
     if refused:
         report.status, report.message = "unreadable", refused
         return _empty_result(report, 1, config)
-    cap = open_capture(video_path)
+    cap = open_capture(video_path, decoding_threads())
     if not cap.isOpened():
         report.status, report.message = "unreadable", "OpenCV could not open it as a video"
         return _empty_result(report, 1, config)
@@ -767,7 +788,7 @@ class _AgainWhileDeciding:
 # compares from there (each comparison converts the frame and measures it again); should the
 # landing be later than that, the search is made again comparing every frame.
 _SEEK_GAP = 64
-_SEEK_BACK = 16
+_SEEK_BACK = 6
 _SEEK_SLACK = 4
 
 
@@ -810,7 +831,7 @@ def write_frames_again(
         done = _write_by_seeking(video_path, wanted, config, expected)
         if done is not None:
             return sorted(set(wanted) - done)
-    cap = open_capture(video_path) if video_path.is_file() else None
+    cap = open_capture(video_path, decoding_threads()) if video_path.is_file() else None
     try:
         if cap is None or not cap.isOpened():
             return sorted(wanted)
@@ -840,7 +861,7 @@ def _write_by_seeking(
     frame is not found where it should be."""
     if not video_path.is_file() or not set(wanted) <= set(expected):
         return None
-    cap = open_capture(video_path)
+    cap = open_capture(video_path, decoding_threads())
     try:
         if not cap.isOpened():
             return None
@@ -848,12 +869,14 @@ def _write_by_seeking(
         done: set[int] = set()
         for idx in sorted(wanted):
             want = expected[idx]
+            past = 0  # frames the capture has read beyond this one
             if idx - position > _SEEK_GAP:
-                frame = _seek_to(cap, idx, want, config, _SEEK_BACK - _SEEK_SLACK)
-                if frame is None:
-                    frame = _seek_to(cap, idx, want, config, 0)
-                if frame is None:
+                found = _seek_to(cap, idx, want, config, _SEEK_BACK - _SEEK_SLACK)
+                if found is None:
+                    found = _seek_to(cap, idx, want, config, 0)
+                if found is None:
                     return None
+                frame, past = found
             else:
                 while position < idx:
                     if not cap.grab():
@@ -862,7 +885,7 @@ def _write_by_seeking(
                 ok, frame = cap.read()
                 if not ok or frame is None or not want.matches(frame, config):
                     return None
-            position = idx + 1
+            position = idx + 1 + past
             write_bytes(wanted[idx], _encode(frame, config))
             done.add(idx)
         return done
@@ -872,18 +895,36 @@ def _write_by_seeking(
 
 def _seek_to(
     cap: cv2.VideoCapture, idx: int, want: Measured, config: FrameFilterConfig, blind: int
-) -> np.ndarray | None:
+) -> tuple[np.ndarray, int] | None:
     """Frame ``idx`` after a seek to ``_SEEK_BACK`` frames before it: ``blind`` frames grabbed
-    unseen, then each compared with ``want`` for up to ``3 * _SEEK_BACK`` frames in all."""
+    unseen, then up to ``3 * _SEEK_BACK`` frames in all read and compared with ``want``.
+
+    The frames up to the nominal position are read first and compared from it backwards,
+    then the later ones in turn: a stream whose timestamps count frames lands exactly, and one
+    comparison then suffices (each is a measurement, 1.5-2 ms at 768x576, against 0.3 ms to
+    convert a frame; comparing from the first frame read cost five on the 10-minute still
+    video). Returns the frame and how many frames the capture has read past it."""
     if not cap.set(cv2.CAP_PROP_POS_FRAMES, idx - _SEEK_BACK):
         return None
     for _ in range(blind):
         if not cap.grab():
             return None
-    for _ in range(3 * _SEEK_BACK - blind):
-        ok, cand = cap.read()
-        if not ok or cand is None:
+    window = 3 * _SEEK_BACK - blind
+    before: list[np.ndarray] = []
+    for _ in range(min(window, _SEEK_BACK - blind + 1)):  # up to the nominal frame
+        ok, frame = cap.read()
+        if not ok or frame is None:
+            break
+        before.append(frame)
+    for past, frame in enumerate(reversed(before)):
+        if want.matches(frame, config):
+            return frame, past
+    if len(before) < min(window, _SEEK_BACK - blind + 1):
+        return None  # the stream ended
+    for _ in range(window - len(before)):
+        ok, frame = cap.read()
+        if not ok or frame is None:
             return None
-        if want.matches(cand, config):
-            return cand
+        if want.matches(frame, config):
+            return frame, 0
     return None
