@@ -13,7 +13,7 @@ import os
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -583,6 +583,12 @@ def duplicate_pass(
     )
 
 
+# Kept neighbours an overflow pass compares a frame with (the final pass: ``dup_neighbours``).
+# On the 10-minute still video, 4 instead of 8 cost the passes 3.1-3.5 CPU-s instead of
+# 4.4-5.2, and the final pass, which reuses their SSIMs, about as much as before.
+_GUESS_NEIGHBOURS = 4
+
+
 class _Overflow:
     """What happens to the held frames past the memory budget, on a thread of its own.
 
@@ -607,7 +613,11 @@ class _Overflow:
         cache: DedupCache,
         hold_bytes: int,
     ) -> None:
-        self.config, self.known, self.cache, self.hold_bytes = config, known, cache, hold_bytes
+        self.known, self.cache, self.hold_bytes = known, cache, hold_bytes
+        # compared with fewer kept neighbours than the final pass: the most alike are where the
+        # duplicates are, and the pass only guesses what to forget
+        k = config.dup_neighbours
+        self.config = replace(config, dup_neighbours=min(k, _GUESS_NEIGHBOURS) or _GUESS_NEIGHBOURS)
         self.kept: list[int] = []  # what the last pass kept ...
         self.seen = 0  # ... out of the first ``seen`` candidates
         self.forgotten: dict[int, str] = {}  # candidate position -> file name, never written
