@@ -349,3 +349,38 @@ def test_a_pass_that_fails_stops_the_thread(
     with pytest.raises(RuntimeError, match="the pass broke"):
         extract_frames([static[0]], tmp_path / "broke", CFG, progress=False)
     assert not [t for t in threading.enumerate() if t.name == "decode-again"]
+
+
+def test_a_full_budget_during_a_pass_writes_kept_frames_instead_of_waiting(
+    static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An overflow pass slowed down: the filters fill the budget while it runs, and write the
+    oldest frames the last pass kept rather than wait; the output is the plain run's."""
+    import threading
+    import time
+
+    path, plain = static
+    real = video_mod.duplicate_pass
+
+    def slow(*args, **kwargs):
+        if threading.current_thread().name.startswith("overflow-pass"):
+            time.sleep(0.05)
+        return real(*args, **kwargs)
+
+    written: list[int] = []
+    real_write = video_mod._Overflow._write_kept
+
+    def spy(self, held, held_bytes, images_dir):
+        after = real_write(self, held, held_bytes, images_dir)
+        if after < held_bytes:
+            written.append(held_bytes - after)
+        return after
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 2_000_000)  # 13 frames of 256x192
+    monkeypatch.setattr(video_mod, "duplicate_pass", slow)
+    monkeypatch.setattr(video_mod._Overflow, "_write_kept", spy)
+    out = tmp_path / "full"
+    extract_frames([path], out, CFG, progress=False)
+    assert written  # it did write instead of waiting
+    assert (out / "manifest.jsonl").read_bytes() == (plain / "manifest.jsonl").read_bytes()
+    assert _images(out) == _images(plain)

@@ -624,6 +624,7 @@ class _Overflow:
         self._pool: Any = None
         self._future: Any = None
         self._subset: list[int] = []
+        self._kept_set: set[int] = set()
 
     def step(
         self,
@@ -634,6 +635,8 @@ class _Overflow:
         images_dir: Path,
     ) -> int:
         """Called after each new candidate; returns the bytes still held."""
+        if self._future is not None and not self._future.done() and held_bytes > self.hold_bytes:
+            held_bytes = self._write_kept(held, held_bytes, images_dir)
         if self._future is not None and (self._future.done() or held_bytes > self.hold_bytes):
             held_bytes = self._release(held, images_dir)
         if self._future is None and held_bytes > self.hold_bytes * 3 // 4:
@@ -656,10 +659,24 @@ class _Overflow:
             self._subset,
         )  # fmt: skip
 
+    def _write_kept(
+        self, held: deque[tuple[int, str, np.ndarray]], held_bytes: int, images_dir: Path
+    ) -> int:
+        """While a pass runs and the budget is full: write the oldest held frame the last pass
+        kept rather than wait for the pass (on the 10-minute still video the filters waited
+        1.4-1.7 s in all); such a frame is mostly kept at the end, and then written anyway."""
+        for k, (pos, name, frame) in enumerate(held):
+            if pos in self._kept_set:
+                del held[k]
+                write_bytes(images_dir / name, _encode(frame, self.config))
+                return held_bytes - frame.nbytes
+        return held_bytes
+
     def _release(self, held: deque[tuple[int, str, np.ndarray]], images_dir: Path) -> int:
         keep = self._future.result()
         self._future = None
         self.kept = [k for k in self._subset if keep.keep[k]]
+        self._kept_set = set(self.kept)
         dropped = {k for k in self._subset if not keep.keep[k]}
         self.forgotten.update((pos, name) for pos, name, _ in held if pos in dropped)
         stay = [h for h in held if h[0] not in dropped]
