@@ -53,10 +53,15 @@ def hamming(a: int, b: int) -> int:
     return (a ^ b).bit_count()
 
 
+_BITWISE_COUNT = getattr(np, "bitwise_count", None)
+
+
 def hamming_matrix(hashes: np.ndarray, others: np.ndarray | None = None) -> np.ndarray:
     """Pairwise Hamming distances between two arrays of ``uint64`` hashes (``uint8`` matrix)."""
     a = np.ascontiguousarray(hashes, dtype=np.uint64)
     b = a if others is None else np.ascontiguousarray(others, dtype=np.uint64)
     x = a[:, None] ^ b[None, :]
+    if _BITWISE_COUNT is not None:  # numpy >= 2.0: a popcount per word, several times faster
+        return _BITWISE_COUNT(x).astype(np.uint8, copy=False)
     as_bytes = x.view(np.uint8).reshape(x.shape[0], x.shape[1], 8)
     return _POPCOUNT8[as_bytes].sum(axis=2, dtype=np.uint8)

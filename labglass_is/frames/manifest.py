@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,10 @@ class ManifestEntry:
     dropped_before: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        # by hand, not dataclasses.asdict: its deep copy was a third of writing a manifest
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["dropped_before"] = dict(self.dropped_before)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ManifestEntry:
