@@ -16,9 +16,16 @@ hashes = st.integers(min_value=0, max_value=2**64 - 1)
 @settings(max_examples=50, deadline=None)
 @given(st.lists(hashes, min_size=1, max_size=12), st.lists(hashes, min_size=1, max_size=12))
 def test_hamming_matrix_matches_bit_count(a: list[int], b: list[int]) -> None:
-    m = imagehash.hamming_matrix(np.array(a, dtype=np.uint64), np.array(b, dtype=np.uint64))
+    """Both ways of counting (numpy's bitwise_count, the byte table where numpy lacks it)."""
     expected = [[(x ^ y).bit_count() for y in b] for x in a]
-    assert m.tolist() == expected
+    ha, hb = np.array(a, dtype=np.uint64), np.array(b, dtype=np.uint64)
+    counter = imagehash._BITWISE_COUNT
+    try:
+        for imagehash._BITWISE_COUNT in {counter, None}:
+            m = imagehash.hamming_matrix(ha, hb)
+            assert m.dtype == np.uint8 and m.tolist() == expected
+    finally:
+        imagehash._BITWISE_COUNT = counter
 
 
 @settings(max_examples=50, deadline=None)
