@@ -598,12 +598,14 @@ class _Overflow:
     long still video overflowed eight times, and each full pass cost as much as the first).
     When it is done, the held frames it dropped are forgotten and the oldest others written
     until half the budget is held. Should the held frames reach the budget while it runs, the
-    filters wait for it. On a 10-minute 768x576 still video these passes took 4.7 s, during
-    which the filters, and so the decoding, stood still.
+    filters write the oldest frame the last pass kept (:meth:`_write_kept`), and wait for the
+    pass only when none is held. On a 10-minute 768x576 still video these passes took 4.7 s,
+    during which the filters, and so the decoding, stood still.
 
     The pass only chooses what stays in memory: the pass over every candidate at the end
-    decides, a frame forgotten here that it keeps is decoded again by the driver
-    (:func:`write_frames_again`), one written here that it drops is parked. Which frames an
+    decides, a frame forgotten here that it keeps is decoded again while that pass runs
+    (:class:`_AgainWhileDeciding`) or by the driver (:func:`write_frames_again`), one written
+    here that it drops is parked. Which frames an
     overflow pass sees depends on when it starts, so what is forgotten or written early may
     vary from run to run; what the video's result holds does not."""
 
@@ -810,10 +812,11 @@ class _AgainWhileDeciding:
 
 
 # Past this many frames to the next wanted one, decoding again seeks rather than grabs on; a
-# seek goes _SEEK_BACK frames short and searches forward, because a stream whose timestamps do
-# not count frames exactly (the fixture's 29.896 fps) lands a frame or two off. The search
-# grabs without converting up to _SEEK_SLACK frames before the nominal position, and only
-# compares from there (each comparison converts the frame and measures it again); should the
+# seek goes _SEEK_BACK frames short and searches, because a stream whose timestamps do not
+# count frames exactly (the fixture's 29.896 fps) lands a frame or two off (the fixture: 0 or 1
+# late). The search grabs without converting up to _SEEK_SLACK frames before the nominal
+# position, converts the frames from there to the nominal one and compares them from it
+# backwards (each comparison measures the frame again), then the later ones; should the
 # landing be later than that, the search is made again comparing every frame.
 _SEEK_GAP = 64
 _SEEK_BACK = 6
