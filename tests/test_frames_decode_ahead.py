@@ -69,3 +69,42 @@ def test_an_error_on_either_thread_stops_the_decoding_thread(
         process_video(VIDEO, "v", tmp_path, FrameFilterConfig(min_interval_s=0),
                       write_images=False)  # fmt: skip
     assert "decode-ahead" not in {t.name for t in threading.enumerate()} - before
+
+
+def _frames(cap) -> list[bytes]:
+    out = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        out.append(frame.tobytes())
+    cap.release()
+    return out
+
+
+def test_ffmpeg_on_fewer_threads_decodes_the_same_pixels() -> None:
+    one = video_mod.open_capture(VIDEO, 1)
+    import cv2
+
+    assert one.get(cv2.CAP_PROP_N_THREADS) == 1
+    assert _frames(one) == _frames(video_mod.open_capture(VIDEO))
+
+
+def test_a_capture_ffmpeg_will_not_open_with_threads_is_opened_as_opencv_chooses(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import cv2
+
+    real = cv2.VideoCapture
+    asked: list[tuple] = []
+
+    def refusing(*args):
+        asked.append(args)
+        if len(args) > 1:
+            raise cv2.error("parameter not supported")
+        return real(*args)
+
+    monkeypatch.setattr(cv2, "VideoCapture", refusing)
+    cap = video_mod.open_capture(VIDEO, 1)
+    assert cap.isOpened() and len(asked) == 2 and len(asked[1]) == 1
+    cap.release()

@@ -36,10 +36,14 @@ def open_capture(path: Path, threads: int | None = None) -> cv2.VideoCapture:
     will not open that way is opened as OpenCV chooses, as without it."""
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read at each open
     if threads is not None:
-        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
-        if cap.isOpened():
+        try:
+            cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
+        except cv2.error:  # a build whose FFmpeg backend refuses the parameter
+            cap = None
+        if cap is not None and cap.isOpened():
             return cap
-        cap.release()
+        if cap is not None:
+            cap.release()
     return cv2.VideoCapture(str(path))
 
 
