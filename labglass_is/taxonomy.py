@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -161,6 +163,26 @@ def load_taxonomy(path: str | Path | None = None) -> Taxonomy:
 def default_taxonomy() -> Taxonomy:
     """The 21 LabGlass-IS categories."""
     return load_taxonomy()
+
+
+# ``name: value`` of the packaged file, flow or block style: the category names it declares,
+# read without PyYAML (checked against load_taxonomy in the tests)
+_NAME_FIELD = re.compile(r"\bname:\s*['\"]?([A-Za-z0-9_.\-]+)")
+
+
+@functools.lru_cache(maxsize=1)
+def _packaged_names() -> frozenset[str]:
+    return frozenset(_NAME_FIELD.findall(_PACKAGED.read_text(encoding="utf-8")))
+
+
+def default_slender_among(names: Iterable[str]) -> set[str]:
+    """Those of ``names`` that the packaged taxonomy marks slender. The file is parsed only
+    when one of them is a category name in it: ``labglass eval`` of data with other categories
+    (COCO's, a user's) then never imports PyYAML, 10-40 ms of a 0.4 s evaluation."""
+    wanted = set(names)
+    if not wanted & _packaged_names():
+        return set()
+    return {c.name for c in default_taxonomy() if c.slender} & wanted
 
 
 def slender_names(taxonomy: Taxonomy | None = None) -> set[str]:

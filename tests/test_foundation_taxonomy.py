@@ -95,3 +95,23 @@ def test_the_packaged_file_reads_the_same_through_libyaml_and_the_user_file_path
     fast = t.load_taxonomy()  # packaged: libyaml where available
     checked = t.load_taxonomy(t._PACKAGED)  # as a user's file: PyYAML's safe loader
     assert fast == checked and len(fast.names) == 21
+
+
+def test_the_packaged_names_read_without_yaml_are_the_taxonomys() -> None:
+    from labglass_is import taxonomy as tax
+
+    assert tax._packaged_names() == {c.name for c in tax.default_taxonomy()}
+
+
+def test_default_slender_among_parses_only_when_a_name_is_the_taxonomys(monkeypatch) -> None:
+    from labglass_is import taxonomy as tax
+
+    assert tax.default_slender_among(["glass_rod", "beaker", "person"]) == {"glass_rod"}
+    assert tax.default_slender_among(["dropper"]) == {"dropper"}
+
+    def no_parse():
+        raise AssertionError("the packaged file was parsed")
+
+    monkeypatch.setattr(tax, "default_taxonomy", no_parse)
+    # COCO's names: "bottle" and "spoon" are inside taxonomy names, but no category is named so
+    assert tax.default_slender_among(["person", "bottle", "spoon", "cup"]) == set()

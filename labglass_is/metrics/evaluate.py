@@ -28,7 +28,7 @@ import numpy as np
 
 from ..dataset import Dataset
 from ..errors import LabglassError
-from ..taxonomy import default_taxonomy
+from ..taxonomy import default_slender_among
 from .boundary import tolerance_pixels
 from .coco_map import CocoEvalResult, coco_map, cocoeval_gt, default_engine
 from .dataset_scores import (
@@ -159,7 +159,7 @@ def resolve_slender(gt: GroundTruth, slender: Iterable[str] | None) -> list[int]
                 f"(GT has {len(by_name)}: {shown}{', ...' if len(by_name) > 8 else ''})"
             )
         return sorted(by_name[n] for n in names)
-    flagged = gt.slender_flagged | {c.name for c in default_taxonomy() if c.slender}
+    flagged = gt.slender_flagged | default_slender_among(by_name)
     return sorted(cid for name, cid in by_name.items() if name in flagged)
 
 

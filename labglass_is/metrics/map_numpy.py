@@ -332,9 +332,11 @@ def _accumulate(
     each list (integer counts, so the same numbers), the divisions are elementwise as in
     pycocotools, and only the running maximum from the right is taken list by list."""
     T, R, K, A, M = len(p.iouThrs), len(p.recThrs), len(p.catIds), len(p.areaRng), len(p.maxDets)
-    precision = -np.ones((T, R, K, A, M))
-    recall = -np.ones((T, K, A, M))
-    scores = -np.ones((T, R, K, A, M))
+    # pycocotools' -np.ones, in one allocation each: on COCO's 80 categories precision and
+    # scores are 7.8 MB apiece, and a second fresh array for the negation doubled the page faults
+    precision = np.full((T, R, K, A, M), -1.0)
+    recall = np.full((T, K, A, M), -1.0)
+    scores = np.full((T, R, K, A, M), -1.0)
     rec_thrs = np.asarray(p.recThrs, dtype=np.float64)
     regular = ~gt.crowd
     in_range = (gt.area[:, None] >= lo[None, :]) & (gt.area[:, None] <= hi[None, :])  # (G, A)
