@@ -39,7 +39,7 @@ def as_polygon(points: Sequence[Sequence[float]] | np.ndarray) -> Polygon:
 
 def polygon_to_coco(poly: Polygon) -> list[float]:
     """Flatten to COCO's ``[x1, y1, x2, y2, ...]`` list of Python floats."""
-    return [float(v) for v in np.asarray(poly, dtype=np.float64).reshape(-1)]
+    return np.asarray(poly, dtype=np.float64).reshape(-1).tolist()  # Python floats, exactly
 
 
 def _rle_str(rle: dict) -> RLE:
