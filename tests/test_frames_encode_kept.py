@@ -315,26 +315,35 @@ def test_frames_the_thread_cannot_produce_are_left_to_the_driver(
     assert _images(out) == _images(plain)  # the driver decoded them again from the file
 
 
+def _fails_and_leaves_no_thread(
+    video: Path, out: Path, monkeypatch: pytest.MonkeyPatch, name: str, stand_in, error, match
+) -> None:
+    """With a budget of 2-3 frames and ``video_mod.<name>`` replaced: the run raises ``error``
+    and no decode-again thread is left."""
+    import threading
+
+    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
+    monkeypatch.setattr(video_mod, name, stand_in)
+    with pytest.raises(error, match=match):
+        extract_frames([video], out, CFG, progress=False)
+    assert not [t for t in threading.enumerate() if t.name == "decode-again"]
+
+
 def test_an_error_while_decoding_again_is_raised_and_the_thread_ends(
     static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import threading
-
     def full(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
-    monkeypatch.setattr(video_mod, "write_frames_again", full)
-    with pytest.raises(OSError, match="No space left"):
-        extract_frames([static[0]], tmp_path / "full", CFG, progress=False)
-    assert not [t for t in threading.enumerate() if t.name == "decode-again"]
+    _fails_and_leaves_no_thread(
+        static[0], tmp_path / "full", monkeypatch, "write_frames_again", full, OSError,
+        "No space left",
+    )  # fmt: skip
 
 
 def test_a_pass_that_fails_stops_the_thread(
     static: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import threading
-
     real = video_mod.duplicate_pass
 
     def failing(*args, on_keep=None, **kwargs):
@@ -344,11 +353,10 @@ def test_a_pass_that_fails_stops_the_thread(
             on_keep(pos)
         raise RuntimeError("the pass broke")
 
-    monkeypatch.setattr(video_mod, "HOLD_BYTES", 400_000)
-    monkeypatch.setattr(video_mod, "duplicate_pass", failing)
-    with pytest.raises(RuntimeError, match="the pass broke"):
-        extract_frames([static[0]], tmp_path / "broke", CFG, progress=False)
-    assert not [t for t in threading.enumerate() if t.name == "decode-again"]
+    _fails_and_leaves_no_thread(
+        static[0], tmp_path / "broke", monkeypatch, "duplicate_pass", failing, RuntimeError,
+        "the pass broke",
+    )  # fmt: skip
 
 
 def test_a_full_budget_during_a_pass_writes_kept_frames_instead_of_waiting(

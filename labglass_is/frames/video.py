@@ -671,7 +671,7 @@ class _Overflow:
     ) -> int:
         """While a pass runs and the budget is full: write the oldest held frame the last pass
         kept rather than wait for the pass (on the 10-minute still video the filters waited
-        1.4-1.7 s in all); such a frame is mostly kept at the end, and then written anyway."""
+        1.2-1.4 s in all); such a frame is mostly kept at the end, and then written anyway."""
         for k, (pos, name, frame) in enumerate(held):
             if pos in self._kept_set:
                 del held[k]
